@@ -14,7 +14,7 @@ from gamma_loc.eval.sensor import (
 )
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.pipeline import image_dwell
-from gamma_loc.mapping.sources import extract_sources
+from gamma_loc.mapping.occupancy.sources import extract_sources
 from gamma_loc.sim.world import PointSource, World
 
 SOURCE = np.array([7.5, 7.5, 7.5])

@@ -107,7 +107,7 @@ def test_mapper_killed_applies_the_dwell_made_while_it_was_down(ros_node, tmp_pa
         assert np.linalg.norm([p.x - SOURCE[0], p.y - SOURCE[1], p.z - SOURCE[2]]) < 0.15
     finally:
         second.stop()
-    from gamma_loc.mapping import load_snapshot
+    from gamma_loc.mapping.occupancy.persistence import load_snapshot
 
     assert load_snapshot(snapshot)[0].dwell_count == 3
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.fitting.apsl import FitConfig, fit_sources
+from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.geometry import make_pose, rpy_to_matrix
-from gamma_loc.mapping3d.offline import data_from_dwells
+from gamma_loc.mapping.mlem3d.offline import data_from_dwells
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World

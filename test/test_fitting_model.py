@@ -13,19 +13,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gamma_loc.fitting.likelihood import fisher_information, log_likelihood, objective
-from gamma_loc.freemove.cones import WorldCones, cones_with_pose
-from gamma_loc.freemove.trajectory import Trajectory
+from gamma_loc.estimation.likelihood import fisher_information, log_likelihood, objective
 from gamma_loc.geometry import make_pose, rpy_to_matrix
+from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.pipeline import resolve_window
-from gamma_loc.mapping3d.data import ListModeData
-from gamma_loc.mapping3d.response import calibrate_response
-from gamma_loc.mapping3d.system import background_density, kernel_table
+from gamma_loc.imaging.world_cones import WorldCones, cones_with_pose
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World
+from gamma_loc.system_model.data import ListModeData
+from gamma_loc.system_model.near_field import background_density, kernel_table
+from gamma_loc.system_model.response import calibrate_response
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -143,7 +143,7 @@ def test_response_predicts_the_camera_where_it_was_not_calibrated():
 def test_new_packages_import_no_ros():
     banned = ("rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "msg_adapters")
     offenders = []
-    for pkg in ("freemove", "mapping3d", "fitting", "planning_multi"):
+    for pkg in ("geometry", "system_model", "estimation", "mapping", "planning"):
         for path in (ROOT / "gamma_loc" / pkg).rglob("*.py"):
             for line in path.read_text().splitlines():
                 s = line.strip()

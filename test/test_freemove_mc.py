@@ -8,24 +8,24 @@ import math
 import numpy as np
 import pytest
 
-from gamma_loc.fitting.apsl import FitConfig, fit_sources
-from gamma_loc.freemove.cones import cones_with_pose
-from gamma_loc.freemove.paths import MotionPlan
-from gamma_loc.freemove.poses import PoseBuffer
-from gamma_loc.freemove.sky import pseudo_dwells
-from gamma_loc.freemove.trajectory import Trajectory
+from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.geometry import make_pose, rpy_to_matrix
+from gamma_loc.geometry.poses import PoseBuffer
+from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.moving import pseudo_dwells
 from gamma_loc.imaging.pipeline import image_cones, resolve_window
 from gamma_loc.imaging.sky_grid import SkyGrid
+from gamma_loc.imaging.world_cones import cones_with_pose
 from gamma_loc.listmode import concat
-from gamma_loc.mapping3d.data import ListModeData
-from gamma_loc.mapping3d.offline import data_from_stream
-from gamma_loc.mapping3d.response import calibrate_response
+from gamma_loc.mapping.mlem3d.offline import data_from_stream
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
+from gamma_loc.sim.paths import MotionPlan
 from gamma_loc.sim.world import PointSource, World
+from gamma_loc.system_model.data import ListModeData
+from gamma_loc.system_model.response import calibrate_response
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [5.0, 4.0, 2.5]])
 SOURCE = np.array([2.4, 3.0, 1.0])

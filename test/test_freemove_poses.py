@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from gamma_loc.freemove.cones import cones_from_buffer, world_cones
-from gamma_loc.freemove.paths import MotionPlan
-from gamma_loc.freemove.poses import PoseBuffer
-from gamma_loc.freemove.trajectory import Trajectory, live_intervals
 from gamma_loc.geometry import interpolate_pose, make_pose, rpy_to_matrix
+from gamma_loc.geometry.poses import PoseBuffer
+from gamma_loc.geometry.trajectory import Trajectory, live_intervals
 from gamma_loc.imaging.cones import ConeSet
+from gamma_loc.imaging.world_cones import cones_from_buffer, world_cones
+from gamma_loc.sim.paths import MotionPlan
 
 
 def _random_pose(rng) -> np.ndarray:

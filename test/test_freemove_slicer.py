@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from gamma_loc.freemove.slicer import SliceConfig, SliceTracker
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.dwells import DwellConfig
 from gamma_loc.imaging.imager import ImagerCore
 from gamma_loc.imaging.pipeline import image_dwell
+from gamma_loc.imaging.slicer import SliceConfig, SliceTracker
 from gamma_loc.listmode import HIT_DTYPE, event_slices
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gamma_loc.eval.bench.sky_mlem import reference_mlem, reference_system_matrix
 from gamma_loc.imaging import mlem as mlem_mod
-from gamma_loc.imaging.bench import reference_mlem, reference_system_matrix
 from gamma_loc.imaging.cones import ConeSet, build_cones, cone_from_sequence
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.kinematics import (

@@ -100,7 +100,7 @@ def test_map_localizes_the_sources_of_a_simulated_bag(sim_bag, tmp_path):
     confidences = [s["confidence"] for s in summary["sources"]]
     assert confidences == sorted(confidences, reverse=True)
 
-    from gamma_loc.mapping import load_snapshot
+    from gamma_loc.mapping.occupancy.persistence import load_snapshot
 
     rmap, extra = load_snapshot(out / "map.npz")
     assert sorted(rmap.isotopes) == ["Co-60", "Cs-137"] and rmap.dwell_count == 4

@@ -147,7 +147,7 @@ def test_save_and_reset_services(ros_node, tmp_path):
         assert listen.voxels[-1].width == 0 and not listen.sources[-1].poses
     finally:
         mapper.stop()
-    from gamma_loc.mapping import load_snapshot
+    from gamma_loc.mapping.occupancy.persistence import load_snapshot
 
     assert load_snapshot(snapshot)[0].dwell_count == 0  # the reset reached the disk
     del keep

@@ -18,7 +18,8 @@ import pytest
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping import RadiationMap, VoxelGrid
+from gamma_loc.mapping.occupancy.grid import VoxelGrid
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [0.6, 0.4, 0.3]])  # 6 x 4 x 3 voxels of 10 cm
 THRESHOLD = 0.5

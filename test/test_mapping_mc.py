@@ -9,7 +9,7 @@ import numpy as np
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.pipeline import image_dwell, to_dwell_image
-from gamma_loc.mapping import RadiationMap
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World

@@ -8,13 +8,13 @@ import pytest
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping import (
-    RadiationMap,
+from gamma_loc.mapping.occupancy import persistence
+from gamma_loc.mapping.occupancy.persistence import (
     SnapshotError,
     load_snapshot,
-    persistence,
     save_snapshot,
 )
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 1.5, 1.0]])
 SKY = SkyGrid.from_resolution(6.0)

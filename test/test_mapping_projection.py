@@ -6,9 +6,9 @@ import numpy as np
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping import VoxelGrid
-from gamma_loc.mapping.kernels import fast_atan2, reference_update
-from gamma_loc.mapping.occupancy import occupancy_image
+from gamma_loc.mapping.occupancy.algorithm1 import occupancy_image
+from gamma_loc.mapping.occupancy.grid import VoxelGrid
+from gamma_loc.mapping.occupancy.kernels import fast_atan2, reference_update
 
 
 def _atan2_all(y: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -77,7 +77,7 @@ def test_kernel_update_equals_numpy_reference():
     grid = VoxelGrid(np.array([[0.0, 0.0, 0.0], [1.6, 1.2, 0.8]]), 0.05)
     start = rng.uniform(0, 1, grid.shape).astype(np.float32)
     pose = _rotated_pose()
-    from gamma_loc.mapping.kernels import project_update
+    from gamma_loc.mapping.occupancy.kernels import project_update
 
     for thr, a_pos, a_neg in [(0.5, 0.3, 0.3), (0.6, 0.8, 0.1)]:
         ours = start.copy()

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.mapping import RadiationMap, VoxelGrid, extract_sources, spread_of
+from gamma_loc.mapping.occupancy.grid import VoxelGrid
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+from gamma_loc.mapping.occupancy.sources import extract_sources, spread_of
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [3.0, 2.0, 1.5]])
 

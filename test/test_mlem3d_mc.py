@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
-from gamma_loc.mapping3d.mlem import Mlem3dConfig, VoxelSet, reconstruct
-from gamma_loc.mapping3d.offline import data_from_dwells
-from gamma_loc.mapping3d.peaks import map_peaks
+from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig, VoxelSet, reconstruct
+from gamma_loc.mapping.mlem3d.offline import data_from_dwells
+from gamma_loc.mapping.mlem3d.peaks import map_peaks
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World

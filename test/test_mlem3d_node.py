@@ -12,7 +12,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
-from gamma_loc.mapping3d.online import OnlineMapper3D
+from gamma_loc.mapping.mlem3d.online import OnlineMapper3D
 from gamma_loc.nodes.common import latched_qos, reliable_qos
 from gamma_loc.nodes.mapper_mlem3d import online_settings
 from gamma_loc.physics.isotopes import UCI_TO_BQ

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gamma_loc.eval.beyond_active import SearchSettings, SearchTask, run_search_trial, summarize
-from gamma_loc.planning_multi import MultiSourceConfig
+from gamma_loc.planning.multi.planner import MultiSourceConfig
 
 SCENARIO = """
 name: room_two_cs137

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.fitting.apsl import FittedSource
-from gamma_loc.freemove.trajectory import Trajectory
+from gamma_loc.estimation.apsl import FittedSource
 from gamma_loc.geometry import make_pose
-from gamma_loc.mapping3d.response import ResponseModel
+from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.planning.environment import Environment
-from gamma_loc.planning_multi import CoverageMap, MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.planning.multi.coverage import CoverageMap
+from gamma_loc.planning.multi.planner import MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.system_model.response import ResponseModel
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 10.0]])
 # a plain isotropic response: 2e-5 m^2 per decay, no air

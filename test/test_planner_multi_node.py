@@ -28,7 +28,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from gamma_loc.fitting.apsl import FittedSource
+from gamma_loc.estimation.apsl import FittedSource
 from gamma_loc.geometry import make_pose
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid

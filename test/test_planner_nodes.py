@@ -17,7 +17,7 @@ from sensor_msgs.msg import Image
 from gamma_loc.geometry import make_pose
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping.sources import SourceEstimate as MapEstimate
+from gamma_loc.mapping.occupancy.sources import SourceEstimate as MapEstimate
 from gamma_loc.nodes.common import latched_qos
 from gamma_loc.nodes.fim_planner import STATE_STATUS_NAME
 from gamma_loc.nodes.radiation_mapper import markers_message, sources_message

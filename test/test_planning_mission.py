@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gamma_loc.mapping.sources import spread_of
+from gamma_loc.mapping.occupancy.sources import spread_of
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import fim_bearing
 from gamma_loc.planning.loop import run_mission

@@ -6,8 +6,8 @@ import argparse
 import json
 import sys
 
-from gamma_loc.bench import BenchResult, available
 from gamma_loc.cli.errors import CliError
+from gamma_loc.eval.bench import BenchResult, available
 
 HELP = "performance benchmarks beside plain-numpy references"
 

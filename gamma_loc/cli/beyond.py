@@ -96,8 +96,8 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
     from gamma_loc.eval import beyond
     from gamma_loc.eval.campaign import run_tasks
     from gamma_loc.eval.scenarios import load_passive_test
-    from gamma_loc.mapping3d.response import calibrate_response
     from gamma_loc.sim.scenario import ScenarioError, find_scenario
+    from gamma_loc.system_model.response import calibrate_response
 
     try:
         settings = beyond.BeyondSettings(seed=args.seed, free_fraction=args.free_fraction)
@@ -145,8 +145,8 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
 def run_multisource(args: argparse.Namespace, out: Path) -> dict:
     from gamma_loc.eval import beyond_active
     from gamma_loc.eval.campaign import run_tasks
-    from gamma_loc.mapping3d.response import calibrate_response
     from gamma_loc.sim.scenario import ScenarioError, find_scenario, load_scenario
+    from gamma_loc.system_model.response import calibrate_response
 
     try:
         scenario = load_scenario(find_scenario(args.scenario))

@@ -186,7 +186,7 @@ def warm_caches(setup: DemoSetup) -> float:
     dwell would let simulated time run on unattended. Returns the seconds it took."""
     from gamma_loc.geometry import make_pose
     from gamma_loc.imaging.pipeline import image_dwell, to_dwell_image
-    from gamma_loc.mapping import RadiationMap
+    from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
     from gamma_loc.polaris.codec import warm_up_decoder
     from gamma_loc.sim.camera import CameraSimulator
 
@@ -542,10 +542,10 @@ def camera_path(odom: np.ndarray, mount) -> np.ndarray:
 
 
 def _finish(args, setup: DemoSetup, mon: Monitor, died, killed, sim_s, wall_s, bag) -> dict:
-    from gamma_loc.mapping import load_snapshot
+    from gamma_loc.eval.mission_figure import mission_figure
     from gamma_loc.mapping.export import write_ply
+    from gamma_loc.mapping.occupancy.persistence import load_snapshot
     from gamma_loc.nodes.fim_planner import estimates_from_messages
-    from gamma_loc.planning.figure import mission_figure
 
     out: Path = args.out
     st = mon.state

@@ -1,18 +1,6 @@
-"""Errors that the ``gamma-loc`` command turns into a one-line message and an exit code."""
+"""Errors that the ``gamma-loc`` command turns into a one-line message and an exit code (defined
+in :mod:`gamma_loc.errors` so that the core can raise them without importing the CLI)."""
 
-from __future__ import annotations
+from gamma_loc.errors import CliError, InputError
 
-
-class CliError(Exception):
-    """Bad usage or input (code 2) or a failure (code 1), reported as one line."""
-
-    def __init__(self, message: str, code: int = 2) -> None:
-        super().__init__(message)
-        self.code = code
-
-
-class InputError(CliError):
-    """A bad file, bag, scenario or argument: exit code 2, message names the input."""
-
-    def __init__(self, path: object, reason: str) -> None:
-        super().__init__(f"{path}: {reason}", code=2)
+__all__ = ["CliError", "InputError"]

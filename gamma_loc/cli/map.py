@@ -50,7 +50,7 @@ def _in_range(lo: float, hi: float):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from gamma_loc.mapping.occupancy import ALPHA_MODES
+    from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
 
     parser.add_argument("bag", help="rosbag2 directory or .mcap file")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -176,7 +176,7 @@ def _named_isotopes(spec: str) -> list[str] | None:
 
 def _auto_isotopes(dwells) -> list[str]:
     from gamma_loc.listmode import concat
-    from gamma_loc.mapping.offline import present_isotopes
+    from gamma_loc.mapping.occupancy.offline import present_isotopes
 
     found = present_isotopes(concat([d.hits for d in dwells]))
     for f in found:
@@ -191,9 +191,10 @@ def _auto_isotopes(dwells) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from gamma_loc.mapping import RadiationMap, save_snapshot
     from gamma_loc.mapping.export import write_ply, write_png
-    from gamma_loc.mapping.offline import auto_bounds, map_dwells
+    from gamma_loc.mapping.occupancy.offline import auto_bounds, map_dwells
+    from gamma_loc.mapping.occupancy.persistence import save_snapshot
+    from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 
     named = _named_isotopes(args.isotopes)
     dwells, trajectory, stats = _read_bag(args)

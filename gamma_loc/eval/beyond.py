@@ -12,7 +12,7 @@ test, twice:
   same speed, for ``free_fraction`` of the stop-and-dwell mission's total time, the camera
   recording all along; every event is posed from 20 Hz odometry interpolated at its time.
   (b) and (c) run on that data, and (a) on motion-compensated pseudo-dwells of ``slice_s``
-  (:mod:`gamma_loc.freemove.sky`: the paper's pipeline fed by a moving camera).
+  (:mod:`gamma_loc.imaging.moving`: the paper's pipeline fed by a moving camera).
 
 Errors per true source are the distance to the matched estimate (:mod:`gamma_loc.eval.matching`:
 per isotope, the k most confident estimates, Hungarian). A source counts as *seen from* a dwell
@@ -32,23 +32,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope, mean_error
 from gamma_loc.eval.scenarios import PassiveTest, load_passive_test
 from gamma_loc.eval.sensor import ExtractionSettings, MappingSensor, cropped_sources
-from gamma_loc.fitting.apsl import FitConfig, fit_sources
-from gamma_loc.freemove.paths import MotionPlan
-from gamma_loc.freemove.poses import PoseBuffer
-from gamma_loc.freemove.sky import pseudo_dwells
+from gamma_loc.geometry.poses import PoseBuffer
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.moving import pseudo_dwells
 from gamma_loc.listmode import concat
-from gamma_loc.mapping.radiation_map import RadiationMap
-from gamma_loc.mapping3d.mlem import Mlem3dConfig
-from gamma_loc.mapping3d.offline import analyze, data_from_dwells, data_from_stream
-from gamma_loc.mapping3d.response import calibrate_response
-from gamma_loc.mapping3d.settings import ModelSettings
+from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig
+from gamma_loc.mapping.mlem3d.offline import analyze, data_from_dwells, data_from_stream
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.sim.camera import CameraSimulator
+from gamma_loc.sim.paths import MotionPlan
+from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.settings import ModelSettings
 
 DEFAULT_TESTS = ("table1_1sm", "table1_2sm", "table1_3sm", "table1_4lg")
 METHODS = (
@@ -482,11 +482,11 @@ def warmup() -> None:
     from gamma_loc.eval.passive import warmup as passive_warmup
 
     passive_warmup()
-    from gamma_loc.fitting.apsl import fit_sources
-    from gamma_loc.freemove.cones import WorldCones
-    from gamma_loc.freemove.trajectory import Trajectory
-    from gamma_loc.mapping3d.data import ListModeData
-    from gamma_loc.mapping3d.mlem import reconstruct
+    from gamma_loc.estimation.apsl import fit_sources
+    from gamma_loc.geometry.trajectory import Trajectory
+    from gamma_loc.imaging.world_cones import WorldCones
+    from gamma_loc.mapping.mlem3d.mlem import reconstruct
+    from gamma_loc.system_model.data import ListModeData
 
     rng = np.random.default_rng(0)
     n = 50

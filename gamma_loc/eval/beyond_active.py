@@ -3,8 +3,8 @@
 One trial is a whole mission in process: the robot starts at a random point (seeded, at least
 2 m from every source), the Monte Carlo camera dwells (or, ``free_moving``, records while the
 robot drives), every event goes to the world with its pose, and after every dwell the APSL fit
-(:mod:`gamma_loc.fitting`) re-estimates all sources from all events so far (warm-started from the
-previous fit). The multi-source planner (:mod:`gamma_loc.planning_multi`) then serves the least
+(:mod:`gamma_loc.estimation`) re-estimates all sources from all events so far (warm-started from
+the previous fit). The multi-source planner (:mod:`gamma_loc.planning.multi`) then serves the least
 certain source or explores what is unobserved, until every source is precise and the whole space
 observed, or the time limit. Success: every true source has a fitted estimate within
 ``success_m`` (Hungarian matching per isotope).
@@ -21,26 +21,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope
-from gamma_loc.fitting.apsl import FitConfig, fit_sources
-from gamma_loc.freemove.cones import WorldCones, cones_from_buffer, cones_with_pose
-from gamma_loc.freemove.paths import MotionPlan
-from gamma_loc.freemove.poses import PoseBuffer
-from gamma_loc.freemove.trajectory import Trajectory
 from gamma_loc.geometry import pose_from_xyz_rpy
+from gamma_loc.geometry.poses import PoseBuffer
+from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.pipeline import resolve_window
-from gamma_loc.mapping3d.data import ListModeData
-from gamma_loc.mapping3d.response import calibrate_response
-from gamma_loc.mapping3d.settings import ModelSettings
+from gamma_loc.imaging.world_cones import WorldCones, cones_from_buffer, cones_with_pose
 from gamma_loc.planning.environment import Environment
-from gamma_loc.planning_multi.coverage import CoverageMap
-from gamma_loc.planning_multi.planner import MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.planning.multi.coverage import CoverageMap
+from gamma_loc.planning.multi.planner import MultiSourceConfig, MultiSourcePlanner
 from gamma_loc.sim.camera import CameraSimulator
+from gamma_loc.sim.paths import MotionPlan
 from gamma_loc.sim.robot import StraightLineRobot
 from gamma_loc.sim.scenario import find_scenario, load_scenario
+from gamma_loc.system_model.data import ListModeData
+from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.settings import ModelSettings
 
 DEFAULT_SCENARIO = "cube15_three_cs137"
 log_ = logging.getLogger(__name__)

@@ -33,10 +33,10 @@ from gamma_loc.imaging.pipeline import ImagingResult, image_cones, resolve_windo
 from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import concat, event_slices
-from gamma_loc.mapping.grid import VoxelGrid
-from gamma_loc.mapping.radiation_map import RadiationMap
-from gamma_loc.mapping.sources import SourceEstimate as MapSource
-from gamma_loc.mapping.sources import extract_sources
+from gamma_loc.mapping.occupancy.grid import VoxelGrid
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+from gamma_loc.mapping.occupancy.sources import SourceEstimate as MapSource
+from gamma_loc.mapping.occupancy.sources import extract_sources
 from gamma_loc.planning.mission import DwellObservation, SourceEstimate
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import World

@@ -32,7 +32,7 @@ from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.listmode import concat, empty_hits, event_slices
 
 if TYPE_CHECKING:
-    from gamma_loc.freemove.poses import PoseBuffer
+    from gamma_loc.geometry.poses import PoseBuffer
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,7 @@ class Dwell:
     hits: np.ndarray  # HIT_DTYPE, the dwell's events
     imageable: int  # events that count towards min_cones
     reason: str  # 'min_cones' | 'max_dwell' | 'moved' | 'flush' | 'slice' (free-moving)
-    # free-moving slices (gamma_loc.freemove.slicer): the camera poses over the dwell's span,
+    # free-moving slices (gamma_loc.imaging.slicer): the camera poses over the dwell's span,
     # to pose each event at its own time; None for a stationary dwell
     motion: PoseBuffer | None = None
 

@@ -4,7 +4,7 @@ The ``mlem_imager`` node is a thin shell around :class:`ImagerCore`; offline too
 evaluation) can drive the same object. Stop-and-dwell (the paper) cuts dwells where the robot
 stands still (:class:`DwellTracker`); free-moving (``slices`` given) cuts the stream into time
 slices whatever the robot does and poses every event at its own time
-(:class:`gamma_loc.freemove.slicer.SliceTracker`).
+(:class:`gamma_loc.imaging.slicer.SliceTracker`).
 """
 
 from __future__ import annotations
@@ -13,13 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gamma_loc.freemove.sky import image_moving
-from gamma_loc.freemove.slicer import SliceConfig, SliceTracker
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.dwells import Dwell, DwellConfig, DwellTracker
+from gamma_loc.imaging.moving import image_moving
 from gamma_loc.imaging.pipeline import ImagingResult, image_dwell, resolve_window, to_dwell_image
 from gamma_loc.imaging.selection import REASON_NAMES, EnergyWindow, valid_events
 from gamma_loc.imaging.sky_grid import SkyGrid
+from gamma_loc.imaging.slicer import SliceConfig, SliceTracker
 from gamma_loc.listmode import HIT_DTYPE, event_slices
 
 

@@ -1,26 +1,6 @@
-"""Radiation map: voxel grid, Algorithm 1 occupancy update, source extraction, persistence.
+"""Mapping: world maps of where sources are, built from imaged events.
 
-Pure numpy/numba/scipy (no ROS). The paper's section II-A.3; decisions it leaves open are in
-``occupancy`` (Algorithm 1 weights) and ``sources`` (the spread figure), documented in
-docs/mapping.md.
+Two variants behind one mapper-core protocol: :mod:`occupancy` (the paper's voxel map of
+source-occupancy probability, Algorithm 1, per dwell sky image) and :mod:`mlem3d` (joint 3D
+list-mode MLEM over every event of a mission). Pure numpy/numba/scipy (no ROS).
 """
-
-from gamma_loc.mapping.grid import UpdateReport, VoxelGrid
-from gamma_loc.mapping.occupancy import algorithm1_weights, occupancy_image
-from gamma_loc.mapping.persistence import SnapshotError, load_snapshot, save_snapshot
-from gamma_loc.mapping.radiation_map import RadiationMap
-from gamma_loc.mapping.sources import SourceEstimate, extract_sources, spread_of
-
-__all__ = [
-    "RadiationMap",
-    "SnapshotError",
-    "SourceEstimate",
-    "UpdateReport",
-    "VoxelGrid",
-    "algorithm1_weights",
-    "extract_sources",
-    "load_snapshot",
-    "occupancy_image",
-    "save_snapshot",
-    "spread_of",
-]

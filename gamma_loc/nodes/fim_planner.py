@@ -36,7 +36,7 @@ import numpy as np
 
 from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping.grid import dwell_key
+from gamma_loc.mapping.occupancy.grid import dwell_key
 from gamma_loc.nodes import planner_multi
 from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, latched_qos, run_node
 from gamma_loc.planning.environment import Environment

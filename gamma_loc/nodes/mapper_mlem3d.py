@@ -4,7 +4,7 @@ Instead of the imager's per-dwell sky images, this mode takes the list-mode even
 odometry themselves (free-moving: every event is posed at its own time) and, every
 ``mlem3d_update_period`` seconds while new events come in, reconstructs all events of the mission
 in world voxels (coarse to fine) and fits point sources with activities and covariances
-(:mod:`gamma_loc.mapping3d.online`, on a worker thread). It publishes on the mapper's topics:
+(:mod:`gamma_loc.mapping.mlem3d.online`, on a worker thread). It publishes on the mapper's topics:
 
 - ``/radiation_map/voxels``: the leaf voxels whose activity density is >= ``publish_threshold``
   of the largest (``intensity`` = that ratio), frame ``map``;
@@ -163,9 +163,9 @@ TOPICS = [
 
 def online_settings(p: dict):
     """The core's settings from the node's parameter values (tests call it without ROS)."""
-    from gamma_loc.fitting.apsl import FitConfig
-    from gamma_loc.mapping3d.mlem import Mlem3dConfig
-    from gamma_loc.mapping3d.online import OnlineSettings
+    from gamma_loc.estimation.apsl import FitConfig
+    from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig
+    from gamma_loc.mapping.mlem3d.online import OnlineSettings
 
     b = [float(v) for v in p["bounds"]]
     return OnlineSettings(
@@ -236,7 +236,7 @@ def activity_message(sources):
 def fitted_messages(fitted, frame: str, stamp):
     """(PoseArray, MarkerArray, covariance, activity) of fitted sources, in that order of
     publication: subscribers pair the arrays with the PoseArray received before them."""
-    from gamma_loc.mapping.sources import SourceEstimate
+    from gamma_loc.mapping.occupancy.sources import SourceEstimate
     from gamma_loc.nodes.radiation_mapper import markers_message, sources_message
 
     as_estimates = [
@@ -275,7 +275,7 @@ class Mlem3dMode:
         from std_srvs.srv import Trigger
         from visualization_msgs.msg import MarkerArray
 
-        from gamma_loc.mapping3d.online import OnlineMapper3D
+        from gamma_loc.mapping.mlem3d.online import OnlineMapper3D
         from gamma_loc.nodes.common import latched_qos, reliable_qos
 
         self.node = node

@@ -7,7 +7,7 @@ gamma_camera). A dwell starts once the robot has been still for ``settle_time`` 
 (:mod:`gamma_loc.imaging.dwells`). With ``motion: free`` it images while the robot moves instead:
 the stream is cut into slices of ``slice_s`` seconds, every event is posed with the odometry at
 its own time, and each slice is a dwell at the slice's middle pose
-(:mod:`gamma_loc.freemove.slicer`). For each configured isotope (or ``LO:HI`` keV window) the
+(:mod:`gamma_loc.imaging.slicer`). For each configured isotope (or ``LO:HI`` keV window) the
 node then publishes the MLEM image on ``/gamma_camera/image`` (32FC1, expected counts, reliable +
 transient local, the last 16 dwells latched) and one ``/gamma_camera/dwell`` record
 (``msg_adapters.dwell``). Imaging runs on a worker thread so that
@@ -23,9 +23,9 @@ import time
 
 import numpy as np
 
-from gamma_loc.freemove.slicer import SLICE_RANGES
 from gamma_loc.imaging.config import RANGES, SENSITIVITY_CHOICES, SEQUENCING_CHOICES
 from gamma_loc.imaging.dwells import DWELL_RANGES
+from gamma_loc.imaging.slicer import SLICE_RANGES
 from gamma_loc.nodes.common import (
     ParamSpec,
     TopicSpec,
@@ -153,11 +153,11 @@ TOPICS = [
 
 def build_core(p: dict):
     """ImagerCore from the node's parameter values (separate so tests can call it)."""
-    from gamma_loc.freemove.slicer import SliceConfig
     from gamma_loc.geometry import pose_from_xyz_rpy
     from gamma_loc.imaging.config import ImagingConfig
     from gamma_loc.imaging.dwells import DwellConfig
     from gamma_loc.imaging.imager import ImagerCore
+    from gamma_loc.imaging.slicer import SliceConfig
 
     imaging = ImagingConfig(
         resolution_deg=float(p["resolution_deg"]),

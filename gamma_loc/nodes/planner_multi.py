@@ -6,7 +6,7 @@ fitted sources carry covariances and activities: ``/radiation_map/sources`` (Pos
 published right after the PoseArray) and ``/radiation_map/markers`` (labels name the isotope).
 After each dwell record (``/gamma_camera/dwell``; with an imager in ``motion: free`` every slice
 is one, so the robot is re-planned while it drives) the node waits for the mapper's next update,
-then asks :class:`gamma_loc.planning_multi.mission.MultiMission` to serve the least certain
+then asks :class:`gamma_loc.planning.multi.mission.MultiMission` to serve the least certain
 source (the paper's FIM search about it), explore the least observed space, or stop, and
 publishes the goal on ``/goal_pose``. ``/mission/state`` carries the single-source keys where
 they apply (``spread_m`` is the largest position sigma) plus ``sources`` and
@@ -104,9 +104,9 @@ TOPICS = [
 
 
 def multi_config(p: dict):
+    from gamma_loc.planning.multi.planner import MultiSourceConfig
     from gamma_loc.planning.search import SearchSettings
     from gamma_loc.planning.steps import AdaptiveStep
-    from gamma_loc.planning_multi.planner import MultiSourceConfig
 
     return MultiSourceConfig(
         stop_sigma_m=float(p["multi_stop_sigma"]),
@@ -155,7 +155,7 @@ class MultiStrategy:
 
         from gamma_loc.geometry import pose_from_xyz_rpy
         from gamma_loc.nodes.common import latched_qos
-        from gamma_loc.planning_multi.mission import CoverageSettings
+        from gamma_loc.planning.multi.mission import CoverageSettings
         from msg_adapters.dwell import DwellAssembler
 
         self.node = node
@@ -228,7 +228,7 @@ class MultiStrategy:
 
     # ---- the mission core (needs the response model) -------------------------------------------
     def _load_response(self) -> None:
-        from gamma_loc.mapping3d.response import calibrate_response
+        from gamma_loc.system_model.response import calibrate_response
 
         try:
             self.response = calibrate_response(self.isotope)
@@ -239,7 +239,7 @@ class MultiStrategy:
 
     def _core(self):
         """The MultiMission, made once the response model is in (None before)."""
-        from gamma_loc.planning_multi.mission import MultiMission
+        from gamma_loc.planning.multi.mission import MultiMission
 
         if self.mission is None and self.response is not None:
             self.mission = MultiMission(
@@ -293,7 +293,7 @@ class MultiStrategy:
         self._on_dwells(self.assembler.add_record(msg))
 
     def _on_dwells(self, dwells) -> None:
-        from gamma_loc.mapping.grid import dwell_key
+        from gamma_loc.mapping.occupancy.grid import dwell_key
 
         self.waiting.extend(dwells)
         mission = self._core()
@@ -355,7 +355,7 @@ class MultiStrategy:
     def _sources(self):
         """The mapper's latest fitted sources, or None while its arrays do not match up."""
         from gamma_loc.nodes.fim_planner import estimates_from_messages
-        from gamma_loc.planning_multi.mission import fitted_sources
+        from gamma_loc.planning.multi.mission import fitted_sources
 
         s = self.sources_msg
         if s is None:

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from gamma_loc.mapping import (
-    RadiationMap,
+from gamma_loc.mapping.export import isotope_colour
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
+from gamma_loc.mapping.occupancy.persistence import (
     SnapshotError,
-    SourceEstimate,
     load_snapshot,
     save_snapshot,
 )
-from gamma_loc.mapping.export import isotope_colour
-from gamma_loc.mapping.occupancy import ALPHA_MODES
+from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+from gamma_loc.mapping.occupancy.sources import SourceEstimate
 from gamma_loc.nodes import mapper_mlem3d
 from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, latched_qos, run_node
 

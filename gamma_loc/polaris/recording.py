@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gamma_loc.cli.errors import InputError
+from gamma_loc.errors import InputError
 from gamma_loc.listmode import HIT_DTYPE
 from gamma_loc.polaris.codec import DecoderConfig, DecoderStats, StreamDecoder, encode_hits
 

@@ -1,0 +1,390 @@
+"""Near-field list-mode system model in world coordinates (numba).
+
+For an event i (apex a_i, cone axis n_i, cone angle theta_i, width sigma_i, energy E_i, camera
+rotation R_i) and a point x in the map, with d = x - a_i, r = |d|, u = d / r, c = u . n_i:
+
+    t_i(x) = g_i(x) * K_i(c)
+    g_i(x) = A(R_i^T u) exp(-mu_air r) / (4 pi r^2)                (expected events / s / Bq)
+    A(w)   = f0 + f1 |w_z| + f2 w_z^2 + f3 |w_x w_y|               (effective area, m^2)
+    K_i(c) = R_i(acos c - theta_i) KN(E_i, c)                     (ring kernel)
+    R_i(d) = (1 - e) N(d; s1 sigma_i) + e N(d; s2 sigma_i)         (core + tail)
+
+The ring profile has a tail: on the Monte Carlo camera the pulls (geometric minus kinematic angle,
+over the imager's sigma) are a 1.2-sigma core holding ~78 % of the cones plus a ~7-sigma tail
+(wrong sequences, incomplete absorption inside the window). A bare Gaussian leaves that fifth of
+a source's cones to the flat background term, which biases fitted activities low and grows
+satellite "sources" around real ones. Per event the kernel is stored as (a1, w1, a2, w2):
+R = w1 exp(-a1 d^2) + w2 exp(-a2 d^2).
+
+A(w) is the per-decay effective area for imaged events in the window (calibrated on the Monte
+Carlo camera, :mod:`gamma_loc.system_model.response`). Factors of t_i that do not depend on x
+cancel in list-mode MLEM and in the point-source likelihood as long as the background term uses the
+same kernel (:func:`background_density`), so K is left unnormalised.
+
+The sensitivity of x is the same geometry integrated along the trajectory (camera centre,
+rotation, live seconds per sample): S(x) = sum_m w_m A(R_m^T u_m) exp(-mu r_m) / (4 pi r_m^2),
+the expected number of imaged events per becquerel at x.
+
+Gradients with respect to x are analytic (the fit's optimiser and its Fisher information use
+them). Distances are clamped to ``r_min`` (a source cannot sit inside the camera).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
+
+FOUR_PI = 4.0 * math.pi
+
+
+@njit(cache=True, fastmath=True)
+def _kn_and_slope(e0, c):
+    """Klein-Nishina (up to a constant, 2 at c = 1) and its derivative in c = cos(theta)."""
+    k = e0 / ELECTRON_MASS_KEV
+    p = 1.0 / (1.0 + k * (1.0 - c))
+    dp = k * p * p
+    s2 = 1.0 - c * c
+    kn = p * p * p + p - p * p * s2
+    dkn = 3.0 * p * p * dp + dp - 2.0 * p * dp * s2 + 2.0 * p * p * c
+    return kn, dkn
+
+
+MIN_AREA_M2 = 1e-12
+
+
+@njit(cache=True, fastmath=True)
+def geometry_term(dx, dy, dz, rot, f, mu, r_min, want_grad, grad):
+    """g for d = x - apex (see module doc); writes dg/dx into ``grad`` when ``want_grad``.
+
+    Returns (g, r, ux, uy, uz)."""
+    r_true = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if r_true > 1e-12:
+        ux, uy, uz = dx / r_true, dy / r_true, dz / r_true
+    else:
+        ux, uy, uz = 0.0, 0.0, 1.0
+    r = max(r_true, r_min)
+    wx = rot[0, 0] * ux + rot[1, 0] * uy + rot[2, 0] * uz
+    wy = rot[0, 1] * ux + rot[1, 1] * uy + rot[2, 1] * uz
+    wz = rot[0, 2] * ux + rot[1, 2] * uy + rot[2, 2] * uz
+    awz = abs(wz)
+    area = max(f[0] + f[1] * awz + f[2] * wz * wz + f[3] * abs(wx * wy), MIN_AREA_M2)
+    radial = math.exp(-mu * r) / (FOUR_PI * r * r)
+    g = area * radial
+    if want_grad:
+        # dA/dw, turned to the map (dA/du = R dA/dw); project out the radial part, divide by r
+        sx = f[3] * abs(wy) * (1.0 if wx >= 0 else -1.0)
+        sy = f[3] * abs(wx) * (1.0 if wy >= 0 else -1.0)
+        sz = f[1] * (1.0 if wz >= 0 else -1.0) + 2.0 * f[2] * wz
+        qx = rot[0, 0] * sx + rot[0, 1] * sy + rot[0, 2] * sz
+        qy = rot[1, 0] * sx + rot[1, 1] * sy + rot[1, 2] * sz
+        qz = rot[2, 0] * sx + rot[2, 1] * sy + rot[2, 2] * sz
+        qu = qx * ux + qy * uy + qz * uz
+        dr = radial * (-mu - 2.0 / r) * area if r_true >= r_min else 0.0
+        grad[0] = (qx - qu * ux) / r * radial + dr * ux
+        grad[1] = (qy - qu * uy) / r * radial + dr * uy
+        grad[2] = (qz - qu * uz) / r * radial + dr * uz
+    return g, r, ux, uy, uz
+
+
+@njit(cache=True, fastmath=True)
+def ring_term(c, theta_i, kern, e0, use_kn):
+    """(K, dK/dc) of the ring kernel at c = cos(geometric angle); ``kern`` = (a1, w1, a2, w2)."""
+    c = min(1.0, max(-1.0, c))
+    th = math.acos(c)
+    delta = th - theta_i
+    d2 = delta * delta
+    g1 = kern[1] * math.exp(-d2 * kern[0])
+    g2 = kern[3] * math.exp(-d2 * kern[2])
+    gauss = g1 + g2
+    sin_t = math.sqrt(max(1.0 - c * c, 1e-18))
+    # d R / dc = dR/dtheta * dtheta/dc, dtheta/dc = -1 / sin
+    dgauss = 2.0 * delta * (g1 * kern[0] + g2 * kern[2]) / sin_t
+    if use_kn:
+        kn, dkn = _kn_and_slope(e0, c)
+        return gauss * kn, dgauss * kn + gauss * dkn
+    return gauss, dgauss
+
+
+NO_BOXES = np.zeros((0, 7))
+
+
+@njit(cache=True, fastmath=True)
+def path_transmission(px, py, pz, qx, qy, qz, boxes):
+    """exp(-sum_b mu_b chord_b) along the segment p -> q; ``boxes`` rows (lo xyz, hi xyz, mu/m).
+
+    Attenuation by a known scene is optional (no rows: 1). Its derivative is left out of the
+    gradients: the transmission changes little as a source moves, except across a box's edge."""
+    nb = boxes.shape[0]
+    if nb == 0:
+        return 1.0
+    d0 = qx - px
+    d1 = qy - py
+    d2 = qz - pz
+    length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    optical = 0.0
+    for b in range(nb):
+        t_lo = 0.0
+        t_hi = 1.0
+        inside = True
+        for a in range(3):
+            p = px if a == 0 else (py if a == 1 else pz)
+            d = d0 if a == 0 else (d1 if a == 1 else d2)
+            lo = boxes[b, a]
+            hi = boxes[b, 3 + a]
+            if abs(d) < 1e-300:
+                if p < lo or p > hi:
+                    inside = False
+                    break
+                continue
+            t1 = (lo - p) / d
+            t2 = (hi - p) / d
+            if t1 > t2:
+                t1, t2 = t2, t1
+            t_lo = max(t_lo, t1)
+            t_hi = min(t_hi, t2)
+            if t_hi <= t_lo:
+                inside = False
+                break
+        if inside:
+            optical += boxes[b, 6] * (t_hi - t_lo) * length
+    return math.exp(-optical)
+
+
+def _event_point_values(
+    apex,
+    axis,
+    theta,
+    kern,
+    energy,
+    rot,
+    points,
+    f,
+    mu,
+    r_min,
+    use_kn,
+    want_grad,
+    t_out,
+    grad_out,
+    boxes,
+):
+    """t_out[i, k] = t_i(points[k]); grad_out[i, k] = dt_i/dx at points[k] (if want_grad)."""
+    n = theta.size
+    kk = points.shape[0]
+    for i in prange(n):
+        g3 = np.zeros(3)
+        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+        for k in range(kk):
+            dx = points[k, 0] - apex[i, 0]
+            dy = points[k, 1] - apex[i, 1]
+            dz = points[k, 2] - apex[i, 2]
+            g, r, ux, uy, uz = geometry_term(dx, dy, dz, rot[i], f, mu, r_min, want_grad, g3)
+            if boxes.shape[0]:
+                tr = path_transmission(
+                    apex[i, 0],
+                    apex[i, 1],
+                    apex[i, 2],
+                    points[k, 0],
+                    points[k, 1],
+                    points[k, 2],
+                    boxes,
+                )
+                g *= tr
+                g3 *= tr
+            c = ux * ax + uy * ay + uz * az
+            kv, dk = ring_term(c, theta[i], kern[i], energy[i], use_kn)
+            t_out[i, k] = g * kv
+            if want_grad:
+                # dc/dx = (n - c u) / r
+                gx = (ax - c * ux) / r
+                gy = (ay - c * uy) / r
+                gz = (az - c * uz) / r
+                grad_out[i, k, 0] = g3[0] * kv + g * dk * gx
+                grad_out[i, k, 1] = g3[1] * kv + g * dk * gy
+                grad_out[i, k, 2] = g3[2] * kv + g * dk * gz
+
+
+def _trajectory_sensitivity(
+    positions, rotations, weights, points, f, mu, r_min, want_grad, out, grad_out, boxes
+):
+    """out[k] = S(points[k]) (expected imaged events per Bq); grad_out[k] = dS/dx."""
+    m = weights.size
+    for k in prange(points.shape[0]):
+        g3 = np.zeros(3)
+        acc = 0.0
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for s in range(m):
+            w = weights[s]
+            if w <= 0:
+                continue
+            g, _, _, _, _ = geometry_term(
+                points[k, 0] - positions[s, 0],
+                points[k, 1] - positions[s, 1],
+                points[k, 2] - positions[s, 2],
+                rotations[s],
+                f,
+                mu,
+                r_min,
+                want_grad,
+                g3,
+            )
+            if boxes.shape[0]:
+                tr = path_transmission(
+                    positions[s, 0],
+                    positions[s, 1],
+                    positions[s, 2],
+                    points[k, 0],
+                    points[k, 1],
+                    points[k, 2],
+                    boxes,
+                )
+                g *= tr
+                g3 *= tr
+            acc += w * g
+            if want_grad:
+                gx += w * g3[0]
+                gy += w * g3[1]
+                gz += w * g3[2]
+        out[k] = acc
+        if want_grad:
+            grad_out[k, 0] = gx
+            grad_out[k, 1] = gy
+            grad_out[k, 2] = gz
+
+
+# Waking the second thread costs milliseconds on a busy machine; small problems run serially.
+PARALLEL_MIN_PAIRS = 200_000
+_epv = {
+    True: njit(cache=True, parallel=True, fastmath=True)(_event_point_values),
+    False: njit(cache=True, fastmath=True)(_event_point_values),
+}
+_ts = {
+    True: njit(cache=True, parallel=True, fastmath=True)(_trajectory_sensitivity),
+    False: njit(cache=True, fastmath=True)(_trajectory_sensitivity),
+}
+
+
+def event_point_values(
+    apex,
+    axis,
+    theta,
+    kern,
+    energy,
+    rot,
+    points,
+    f,
+    mu,
+    r_min,
+    use_kn,
+    want_grad,
+    t_out,
+    grad_out,
+    boxes=NO_BOXES,
+) -> None:
+    """See :func:`_event_point_values` (parallel for large problems only)."""
+    big = theta.size * points.shape[0] >= PARALLEL_MIN_PAIRS
+    _epv[big](
+        apex,
+        axis,
+        theta,
+        kern,
+        energy,
+        rot,
+        points,
+        f,
+        mu,
+        r_min,
+        use_kn,
+        want_grad,
+        t_out,
+        grad_out,
+        boxes,
+    )
+
+
+def trajectory_sensitivity(
+    positions,
+    rotations,
+    weights,
+    points,
+    f,
+    mu,
+    r_min,
+    want_grad,
+    out,
+    grad_out,
+    boxes=NO_BOXES,
+) -> None:
+    """See :func:`_trajectory_sensitivity` (parallel for large problems only)."""
+    big = weights.size * points.shape[0] >= PARALLEL_MIN_PAIRS
+    _ts[big](positions, rotations, weights, points, f, mu, r_min, want_grad, out, grad_out, boxes)
+
+
+def scene_boxes(obstacles, line_kev: float) -> np.ndarray:
+    """(B, 7) rows for :func:`path_transmission` from boxes with ``min``, ``max`` and a
+    ``material`` (``gamma_loc.sim.world.Box``), at one line energy."""
+    rows = []
+    for o in obstacles:
+        mu_b = float(o.material.linear_attenuation(np.array([line_kev]))[0])
+        rows.append([*np.asarray(o.min, float), *np.asarray(o.max, float), mu_b])
+    return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 7))
+
+
+def kernel_table(
+    sigma: np.ndarray,
+    core: float,
+    tail: float,
+    tail_weight: float,
+    extra_var: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """Per-event (a1, w1, a2, w2) of the core + tail ring profile (see module doc).
+
+    ``extra_var`` (rad^2) widens both components (a voxel's own angular extent in the 3D MLEM).
+    Weights are normalised per component (1 / width), so the core and the tail keep their shares.
+    """
+    s = np.asarray(sigma, dtype=np.float64)
+    v1 = (core * s) ** 2 + extra_var
+    v2 = (tail * s) ** 2 + extra_var
+    out = np.empty((s.size, 4))
+    out[:, 0] = 0.5 / v1
+    out[:, 1] = (1.0 - tail_weight) / np.sqrt(v1)
+    out[:, 2] = 0.5 / v2
+    out[:, 3] = tail_weight / np.sqrt(v2)
+    return np.ascontiguousarray(out)
+
+
+def background_density(
+    theta: np.ndarray, kern: np.ndarray, energy: np.ndarray, use_kn: bool = True, nodes: int = 64
+) -> np.ndarray:
+    """beta_i = (1 / 4 pi) * integral of K_i over all directions: the kernel's value for an
+    isotropic background, on the same (unnormalised) scale as t_i. The narrow core and the
+    wide tail are integrated separately (Gauss-Legendre around theta_i, and over [0, pi])."""
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.size == 0:
+        return np.zeros(0)
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    e = np.asarray(energy, dtype=np.float64)[:, None]
+
+    def integral(a, weight, lo, hi):
+        half = 0.5 * (hi - lo)
+        th = lo[:, None] + half[:, None] * (x[None, :] + 1.0)
+        k = weight[:, None] * np.exp(-((th - theta[:, None]) ** 2) * a[:, None])
+        if use_kn:
+            from gamma_loc.imaging.kinematics import klein_nishina
+
+            k = k * klein_nishina(e, np.cos(th))
+        # (1/4pi) * int 2 pi sin(th) K dth = 0.5 * int sin(th) K dth
+        return 0.5 * (k * np.sin(th) * w[None, :]).sum(axis=1) * half
+
+    width = 1.0 / np.sqrt(2.0 * kern[:, 0])
+    lo = np.clip(theta - 6.0 * width, 0.0, np.pi)
+    hi = np.clip(theta + 6.0 * width, 0.0, np.pi)
+    zeros = np.zeros_like(theta)
+    return integral(kern[:, 0], kern[:, 1], lo, hi) + integral(
+        kern[:, 2], kern[:, 3], zeros, zeros + np.pi
+    )
