@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
-from gamma_loc.mapping.occupancy.sources import SourceEstimate
 
 # Colours per isotope (RGB, the paper's Fig. 7 where it names them); others from their name.
 ISOTOPE_COLOURS = {

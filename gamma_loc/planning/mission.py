@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import accumulated_fims, fim_range
 from gamma_loc.planning.search import Candidate, SearchProblem, SearchSettings, search_heading
@@ -63,13 +64,6 @@ class DwellObservation:
     @property
     def duration(self) -> float:
         return max(0.0, self.end - self.start)
-
-
-@dataclass(frozen=True)
-class SourceEstimate:
-    position: np.ndarray  # (3,) map
-    spread_m: float  # the mapper's spread figure (gamma_loc.mapping)
-    isotope: str = ""
 
 
 @dataclass(frozen=True)

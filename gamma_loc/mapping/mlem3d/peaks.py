@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from gamma_loc.estimation.table import spread_of
 from gamma_loc.mapping.mlem3d.mlem import Mlem3dResult
-from gamma_loc.mapping.occupancy.sources import spread_of
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 
 

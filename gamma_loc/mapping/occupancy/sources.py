@@ -1,10 +1,7 @@
 """Source estimates from an occupancy map: threshold, 26-connected components, weighted moments.
 
-The *spread* of an estimate is defined here, once, and the planner's stopping rule ("variance of
-the source estimate below 0.15 m", paper section III-C) imports :func:`spread_of`:
-
-    spread_m = sqrt(largest eigenvalue of the probability-weighted covariance of the component)
-
+The *spread* of an estimate is :func:`gamma_loc.estimation.table.spread_of` of its covariance
+(the planner's stopping rule, "variance of the source estimate below 0.15 m", paper s. III-C).
 The covariance of a component is the m_p-weighted second central moment of its voxel centres
 plus voxel^2 / 12 on the diagonal (a voxel's own uniform extent), so that even a one-voxel
 component reports the resolution it really has (0.029 m at 10 cm voxels) instead of 0.
@@ -12,43 +9,13 @@ component reports the resolution it really has (0.029 m at 10 cm voxels) instead
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import ndimage
 
+from gamma_loc.estimation.table import SourceEstimate, spread_of
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 
 _CONNECTIVITY_26 = np.ones((3, 3, 3), dtype=bool)
-
-
-@dataclass(frozen=True)
-class SourceEstimate:
-    position: np.ndarray  # (3,) map frame, m: probability-weighted centroid
-    covariance: np.ndarray  # (3, 3) m^2
-    spread_m: float  # spread_of(covariance)
-    confidence: float  # peak m_p of the component, in [0, 1]
-    isotope: str
-    n_voxels: int
-
-    def as_dict(self) -> dict:
-        x, y, z = (float(v) for v in self.position)
-        return {
-            "x": x,
-            "y": y,
-            "z": z,
-            "isotope": self.isotope,
-            "spread_m": float(self.spread_m),
-            "confidence": float(self.confidence),
-            "n_voxels": int(self.n_voxels),
-        }
-
-
-def spread_of(covariance: np.ndarray) -> float:
-    """The spread figure of a source estimate: sqrt of the largest covariance eigenvalue, m."""
-    cov = np.asarray(covariance, dtype=np.float64)
-    eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
-    return float(np.sqrt(max(float(eig[-1]), 0.0)))
 
 
 def extract_sources(
