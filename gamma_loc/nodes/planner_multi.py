@@ -228,10 +228,10 @@ class MultiStrategy:
 
     # ---- the mission core (needs the response model) -------------------------------------------
     def _load_response(self) -> None:
-        from gamma_loc.system_model.response import calibrate_response
+        from gamma_loc.system_model.response import load_response
 
         try:
-            self.response = calibrate_response(self.isotope)
+            self.response = load_response(self.isotope)
         except Exception as err:  # reported on /mission/state; the node keeps running
             self.node.get_logger().error(f"response model of {self.isotope}: {err}")
         finally:

@@ -204,3 +204,10 @@ def _run_calibration(
     capture = float(np.clip(est / activity_bq, 0.3, 1.5))
     f = tuple(float(v * capture) for v in model.area_m2)
     return ResponseModel(model.label, f, mu, model.line_kev, capture)
+
+
+def load_response(
+    isotope: str, config: ImagingConfig | None = None, settings: ModelSettings | None = None
+) -> ResponseModel:
+    """The response model the pipeline (nodes, online mappers, planners) uses for a window."""
+    return calibrate_response(isotope, config, settings)

@@ -33,7 +33,7 @@ from gamma_loc.listmode import HIT_DTYPE, concat, event_slices
 from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig, Mlem3dResult, reconstruct
 from gamma_loc.mapping.mlem3d.peaks import MapPeak, map_peaks
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.response import load_response
 from gamma_loc.system_model.settings import ModelSettings
 
 SNAPSHOT_VERSION = 1
@@ -148,7 +148,7 @@ class OnlineMapper3D:
     def data(self, label: str) -> ListModeData:
         cones = WorldCones.concatenate(self.cones[label])
         self.cones[label] = [cones] if len(cones) else []
-        resp = calibrate_response(label, self.settings.imaging, self.settings.model)
+        resp = load_response(label, self.settings.imaging, self.settings.model)
         return ListModeData(cones, self.trajectory(), resp, self.settings.model)
 
     @property
