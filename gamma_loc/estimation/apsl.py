@@ -28,6 +28,7 @@ from scipy.optimize import minimize
 
 from gamma_loc.estimation.likelihood import fisher_information, fit_activities, objective
 from gamma_loc.estimation.scan import grid_points, scan_gain
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.data import ListModeData
 
@@ -86,6 +87,18 @@ class FittedSource:
     def activity_sigma_uci(self) -> float:
         v = float(self.covariance[3, 3])
         return math.sqrt(v) if v >= 0 and math.isfinite(v) else math.inf
+
+    def as_estimate(self) -> SourceEstimate:
+        """This source as a row of the source table."""
+        return SourceEstimate.from_covariance(
+            self.position,
+            self.position_covariance,
+            isotope=self.isotope,
+            confidence=1.0,
+            activity_uci=float(self.activity_uci),
+            activity_sigma_uci=self.activity_sigma_uci,
+            n_events=int(round(self.expected_counts)),
+        )
 
     def as_dict(self) -> dict:
         x, y, z = (float(v) for v in self.position)

@@ -296,6 +296,9 @@ class Mlem3dMode:
         self.pub_voxels = node.create_publisher(PointCloud2, "/radiation_map/voxels", latched)
         self.pub_sources = node.create_publisher(PoseArray, "/radiation_map/sources", latched)
         self.pub_markers = node.create_publisher(MarkerArray, "/radiation_map/markers", latched)
+        self.pub_estimates = node.create_publisher(
+            PointCloud2, "/radiation_map/estimates", latched
+        )
         self.pub_cov = node.create_publisher(
             Float64MultiArray, "/radiation_map/sources/covariance", latched
         )
@@ -378,6 +381,7 @@ class Mlem3dMode:
     # --- output ---
     def publish(self) -> None:
         from gamma_loc.nodes.radiation_mapper import voxels_message
+        from msg_adapters.estimates import estimates_message
 
         node = self.node
         stamp = node.get_clock().now().to_msg()
@@ -389,6 +393,8 @@ class Mlem3dMode:
             int(node.get_parameter("max_published_voxels").value),
         )
         self.pub_voxels.publish(voxels_message(points, frame, stamp))
+        table = [s.as_estimate() for s in fitted]
+        self.pub_estimates.publish(estimates_message(table, frame, stamp))
         sources, markers, cov, act = fitted_messages(fitted, frame, stamp)
         self.pub_sources.publish(sources)
         self.pub_markers.publish(markers)

@@ -121,6 +121,13 @@ TOPICS = [
         "reliable, transient local, depth 1",
     ),
     TopicSpec(
+        "/radiation_map/estimates",
+        "sensor_msgs/msg/PointCloud2",
+        "pub",
+        "the source table: one point per source (msg_adapters.estimates), most confident first",
+        "reliable, transient local, depth 1",
+    ),
+    TopicSpec(
         "/radiation_map/sources",
         "geometry_msgs/msg/PoseArray",
         "pub",
@@ -241,6 +248,7 @@ def make_node():
     from visualization_msgs.msg import MarkerArray
 
     from msg_adapters.dwell import DwellAssembler
+    from msg_adapters.estimates import estimates_message
 
     class RadiationMapper(Node):
         def __init__(self) -> None:
@@ -268,6 +276,9 @@ def make_node():
             self.pub_sources = self.create_publisher(PoseArray, "/radiation_map/sources", latched)
             self.pub_markers = self.create_publisher(
                 MarkerArray, "/radiation_map/markers", latched
+            )
+            self.pub_estimates = self.create_publisher(
+                PointCloud2, "/radiation_map/estimates", latched
             )
             inbound = latched_qos(16)
             self.create_subscription(Image, self.p["image_topic"], self._on_image, inbound)
@@ -378,6 +389,7 @@ def make_node():
             )
             sources = self.current_sources()
             self.pub_voxels.publish(voxels_message(points, frame, stamp))
+            self.pub_estimates.publish(estimates_message(sources, frame, stamp))
             self.pub_sources.publish(sources_message(sources, frame, stamp))
             self.pub_markers.publish(markers_message(sources, frame, stamp, self.rmap.voxel))
 
