@@ -31,9 +31,7 @@ from gamma_loc.system_model.response import ResponseModel
 REFERENCE = Path(__file__).resolve().parent / "data" / "system_model_reference.npz"
 SOURCE = np.array([1.5, 0.8, 0.6])
 BOUNDS = np.array([[-1.0, -1.0, -0.5], [3.0, 3.0, 1.5]])
-RESPONSE = ResponseModel(
-    "Cs-137", (2.28e-5, 5.47e-6, -3.27e-6, 1.30e-6), 0.0093, 661.657, 0.85
-)
+RESPONSE = ResponseModel("Cs-137", (2.28e-5, 5.47e-6, -3.27e-6, 1.30e-6), 0.0093, 661.657, 0.85)
 MLEM = Mlem3dConfig(coarse_voxel_m=0.5, levels=2, coarse_iterations=6, fine_iterations=4)
 
 
