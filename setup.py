@@ -18,7 +18,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=["gamma_loc", "gamma_loc.*", "msg_adapters", "msg_adapters.*"]),
-    package_data={"gamma_loc": ["py.typed"]},
+    package_data={"gamma_loc": ["py.typed", "system_model/responses.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gamma_loc.calibration import run_calibration
 from gamma_loc.estimation.likelihood import fisher_information, log_likelihood, objective
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.geometry.trajectory import Trajectory
@@ -25,7 +26,7 @@ from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World
 from gamma_loc.system_model.data import ListModeData
 from gamma_loc.system_model.near_field import background_density, kernel_table
-from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.response import load_response
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +57,7 @@ def _random_data(n=60, seed=3) -> ListModeData:
     poses = [
         make_pose(rng.uniform(-1, 1, 3), rpy_to_matrix(*rng.uniform(-3, 3, 3))) for _ in range(5)
     ]
-    return ListModeData(wc, Trajectory.from_poses(poses, [20.0] * 5), calibrate_response("Cs-137"))
+    return ListModeData(wc, Trajectory.from_poses(poses, [20.0] * 5), load_response("Cs-137"))
 
 
 def test_kernel_and_sensitivity_gradients_match_finite_differences():
@@ -122,7 +123,7 @@ def test_response_predicts_the_camera_where_it_was_not_calibrated():
     """Imaged cones of a 100 uCi source 2.5 m away, off the calibration directions, rotated
     camera, with air: the model's expectation must hold within 10 % (MC statistics ~3 %)."""
     config = ImagingConfig()
-    resp = calibrate_response("Cs-137", config)
+    resp = run_calibration("Cs-137", config)  # the procedure itself, not a stored result
     pose = make_pose([0.3, -0.2, 1.0], rpy_to_matrix(0.4, -0.3, 1.1))
     src = np.array([2.0, 1.0, 2.2])
     world = World(sources=[PointSource("Cs-137", 100 * UCI_TO_BQ, src)])

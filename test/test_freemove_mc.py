@@ -25,7 +25,7 @@ from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.paths import MotionPlan
 from gamma_loc.sim.world import PointSource, World
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.response import load_response
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [5.0, 4.0, 2.5]])
 SOURCE = np.array([2.4, 3.0, 1.0])
@@ -82,7 +82,7 @@ def test_ignoring_the_motion_does_not(drive):
     mean_pose = buf.pose(0.5 * (plan.t0 + plan.t_end))
     wc = cones_with_pose(cones, mean_pose)
     traj = Trajectory.from_poses([mean_pose], [plan.duration])
-    data = ListModeData(wc, traj, calibrate_response("Cs-137"))
+    data = ListModeData(wc, traj, load_response("Cs-137"))
     res = fit_sources(data, BOUNDS, FitConfig(), isotope="Cs-137")
     err = min((np.linalg.norm(s.position - SOURCE) for s in res.sources), default=np.inf)
     assert err > 0.3

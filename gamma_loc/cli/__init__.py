@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "simulate": ("gamma_loc.cli.simulate", "write a Monte Carlo list-mode recording (.plm[.gz])"),
     "beyond": ("gamma_loc.cli.beyond", "beyond the paper: free-moving, 3D MLEM, fits, sources"),
+    "calibrate": ("gamma_loc.cli.calibrate", "calibrate the camera's response per isotope (MC)"),
 }
 
 

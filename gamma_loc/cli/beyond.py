@@ -97,7 +97,6 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
     from gamma_loc.eval.campaign import run_tasks
     from gamma_loc.eval.scenarios import load_passive_test
     from gamma_loc.sim.scenario import ScenarioError, find_scenario
-    from gamma_loc.system_model.response import calibrate_response
 
     try:
         settings = beyond.BeyondSettings(seed=args.seed, free_fraction=args.free_fraction)
@@ -111,8 +110,7 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
         except ScenarioError as err:
             raise CliError(str(err)) from None
     print("beyond table1: calibrating the response per isotope ...", file=sys.stderr)
-    for iso in dict.fromkeys(i for t in tests for i in t.isotopes):
-        calibrate_response(iso, settings.imaging, settings.model)
+    beyond.calibrate([i for t in tests for i in t.isotopes], settings)
     tasks = [beyond.Table1Task(t.file, i, settings) for i in range(args.trials) for t in tests]
     records, timing = run_tasks(
         beyond.run_table1_trial,
@@ -143,10 +141,10 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
 
 
 def run_multisource(args: argparse.Namespace, out: Path) -> dict:
+    from gamma_loc.calibration import calibrate_response
     from gamma_loc.eval import beyond_active
     from gamma_loc.eval.campaign import run_tasks
     from gamma_loc.sim.scenario import ScenarioError, find_scenario, load_scenario
-    from gamma_loc.system_model.response import calibrate_response
 
     try:
         scenario = load_scenario(find_scenario(args.scenario))

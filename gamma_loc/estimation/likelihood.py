@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from gamma_loc.physics.isotopes import UCI_TO_BQ
-from gamma_loc.system_model.data import ListModeData, ModelSettings
+from gamma_loc.system_model.data import ListModeData
 
 _TINY = 1e-300
 
@@ -60,15 +60,6 @@ def fit_activities(
     lam = np.maximum(t @ a + data.beta * b, _TINY)
     ll = float(np.log(lam).sum() - s @ a - b * live)
     return a, float(b), ll
-
-
-def known_position_activity(
-    cones, trajectory, response, position, settings: ModelSettings | None = None
-) -> float:
-    """Activity (Bq) of one source at a known position with a free background (calibration)."""
-    data = ListModeData(cones, trajectory, response, settings or ModelSettings())
-    a, _, _ = fit_activities(data, np.asarray(position, dtype=np.float64).reshape(1, 3))
-    return float(a[0])
 
 
 def objective(x: np.ndarray, data: ListModeData, k: int) -> tuple[float, np.ndarray]:

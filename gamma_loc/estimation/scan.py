@@ -14,66 +14,50 @@ import numpy as np
 from numba import njit, prange
 
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.near_field import geometry_term, path_transmission, ring_term
+from gamma_loc.system_model.near_field import ring_term, seen_geometry
+
+
+@njit(cache=True, fastmath=True)
+def _best_activity(q, s):
+    """The A >= 0 that maximises sum_i ln(1 + A q_i) - A s (Newton from 0), and that maximum."""
+    sq = q.sum()
+    a = 0.0
+    if sq > s and s > 0:
+        for _ in range(40):
+            d1 = -s
+            d2 = 0.0
+            for i in range(q.size):
+                z = 1.0 / (1.0 + a * q[i])
+                d1 += q[i] * z
+                d2 -= (q[i] * z) ** 2
+            if d2 >= 0:
+                break
+            step = -d1 / d2
+            a += step
+            if abs(step) <= 1e-9 * max(a, 1e-30):
+                break
+        a = max(a, 0.0)
+    h = -a * s
+    for i in range(q.size):
+        h += np.log1p(a * q[i])
+    return h, a
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _scan(
-    apex, axis, theta, kern, energy, rot, cands, lam, sens, f, mu, r_min, use_kn, gain, act, boxes
-):
-    n = theta.size
+def _scan(events, model, cands, lam, sens, gain, act):
+    n = events.theta.size
+    axis = events.axis
     for m in prange(cands.shape[0]):
         q = np.empty(n)
         g3 = np.zeros(3)
-        sq = 0.0
         for i in range(n):
-            g, _, ux, uy, uz = geometry_term(
-                cands[m, 0] - apex[i, 0],
-                cands[m, 1] - apex[i, 1],
-                cands[m, 2] - apex[i, 2],
-                rot[i],
-                f,
-                mu,
-                r_min,
-                False,
-                g3,
+            g, _, ux, uy, uz = seen_geometry(
+                events.apex[i], cands[m], events.rot[i], model, False, g3
             )
-            if boxes.shape[0]:
-                g *= path_transmission(
-                    apex[i, 0],
-                    apex[i, 1],
-                    apex[i, 2],
-                    cands[m, 0],
-                    cands[m, 1],
-                    cands[m, 2],
-                    boxes,
-                )
             c = ux * axis[i, 0] + uy * axis[i, 1] + uz * axis[i, 2]
-            kv, _ = ring_term(c, theta[i], kern[i], energy[i], use_kn)
+            kv, _ = ring_term(c, events.theta[i], events.kern[i], events.energy[i], model.use_kn)
             q[i] = g * kv / lam[i]
-            sq += q[i]
-        s = sens[m]
-        a = 0.0
-        if sq > s and s > 0:
-            for _ in range(40):
-                d1 = -s
-                d2 = 0.0
-                for i in range(n):
-                    z = 1.0 / (1.0 + a * q[i])
-                    d1 += q[i] * z
-                    d2 -= (q[i] * z) ** 2
-                if d2 >= 0:
-                    break
-                step = -d1 / d2
-                a += step
-                if abs(step) <= 1e-9 * max(a, 1e-30):
-                    break
-            a = max(a, 0.0)
-        h = -a * s
-        for i in range(n):
-            h += np.log1p(a * q[i])
-        gain[m] = h
-        act[m] = a
+        gain[m], act[m] = _best_activity(q, sens[m])
 
 
 def scan_gain(
@@ -88,24 +72,8 @@ def scan_gain(
     if data.n == 0 or len(c) == 0:
         return gain, act
     sens = data.sensitivity(c) * float(sensitivity_scale)
-    _scan(
-        data.apex,
-        data.axis,
-        data.theta,
-        data.kern,
-        data.energy,
-        data.rot,
-        c,
-        np.ascontiguousarray(np.maximum(lam, 1e-300)),
-        sens,
-        data.f,
-        data.mu,
-        data.settings.r_min_m,
-        data.settings.klein_nishina,
-        gain,
-        act,
-        data.boxes,
-    )
+    lam = np.ascontiguousarray(np.maximum(lam, 1e-300))
+    _scan(data.events, data.model, c, lam, sens, gain, act)
     return gain, act
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.calibration import calibrate_response
 from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope, mean_error
@@ -47,7 +48,7 @@ from gamma_loc.mapping.mlem3d.offline import analyze, data_from_dwells, data_fro
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.paths import MotionPlan
-from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.response import load_response
 from gamma_loc.system_model.settings import ModelSettings
 
 DEFAULT_TESTS = ("table1_1sm", "table1_2sm", "table1_3sm", "table1_4lg")
@@ -99,7 +100,7 @@ def expected_cones(
 ) -> float:
     """Expected imaged cones from true source ``src_index`` at a camera pose over ``duration``."""
     src = test.sources[src_index]
-    resp = calibrate_response(src.isotope, settings.imaging, settings.model)
+    resp = load_response(src.isotope, settings.imaging, settings.model)
     d = src.position - pose[:3, 3]
     r = float(np.linalg.norm(d))
     w = pose[:3, :3].T @ (d / r)
@@ -163,24 +164,27 @@ def _simulate_free(test: PassiveTest, plan: MotionPlan, rng, chunk_s: float) -> 
     return concat(parts)
 
 
-def run_table1_trial(task: Table1Task) -> dict:
-    """One Table I test, stop-and-dwell and free-moving, every method (see module doc)."""
-    t_wall = time.perf_counter()
-    s = task.settings
-    test = load_passive_test(task.file)
-    key = _key(test.name)
-    speed = 0.3
+def _speed(file: str) -> float:
     from gamma_loc.sim.scenario import load_scenario
 
-    scen = load_scenario(task.file)
-    if scen.robot is not None:
-        speed = float(scen.robot.speed)
-    poses = test.camera_poses()
+    scen = load_scenario(file)
+    return 0.3 if scen.robot is None else float(scen.robot.speed)
 
-    # ---- stop and dwell: the paper-faithful pipeline on the hits, then ours on the same hits
-    cpu = {}
-    c0 = time.process_time()
-    rng = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 100))
+
+@dataclass
+class _StopAndDwell:
+    """The stop-and-dwell mission: its hits, the paper's sensor and its occupancy sources."""
+
+    sensor: MappingSensor
+    hit_parts: list
+    total_s: float
+    occupancy: dict
+
+
+def _stop_and_dwell(test: PassiveTest, task: Table1Task, speed: float, poses) -> _StopAndDwell:
+    """Simulate the dwells; the paper-faithful pipeline (sky MLEM -> Algorithm 1) on them."""
+    s = task.settings
+    rng = np.random.default_rng(seed_sequence(s.seed, _key(test.name), task.trial, 100))
     sensor = MappingSensor(
         test.world, test.bounds, test.isotopes, rng, s.voxel_m, s.imaging, s.extraction
     )
@@ -197,43 +201,98 @@ def run_table1_trial(task: Table1Task) -> dict:
             results[iso] = sensor.image(iso, cones, sel)
         sensor.map_dwell(results, pose, t, t + test.dwell_s)
         t += test.dwell_s
-    stop_total_s = t
     occupancy = {iso: sensor.sources(iso) for iso in test.isotopes}
-    cpu["simulate+occupancy"] = time.process_time() - c0
+    return _StopAndDwell(sensor, hit_parts, t, occupancy)
 
-    stop, stop_scene = {}, {}
-    for iso in test.isotopes:
-        data = data_from_dwells(
-            hit_parts, poses, [test.dwell_s] * len(poses), iso, s.imaging, s.model
-        )
-        stop[iso] = analyze(data, test.bounds, iso, s.mlem3d, s.fit)
-        stop_scene[iso] = _scene_fit(data, test, iso, stop[iso], s)
-        stop[iso].seconds["events"] = data.n
-    # ---- free-moving: patrol the same waypoints for a fraction of the stop-and-dwell time
-    c0 = time.process_time()
-    budget = s.free_fraction * stop_total_s
-    plan = MotionPlan(
-        test.waypoints, speed, test.camera_mount, back_and_forth=True, duration=budget
-    )
-    rng_free = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 101))
-    hits_free = _simulate_free(test, plan, rng_free, s.chunk_s)
-    times, base = plan.odometry(s.odometry_hz)
-    buffer = PoseBuffer(max_gap_s=1.0)
-    buffer.extend(times, [b @ test.camera_mount for b in base])
-    cpu["simulate_free"] = time.process_time() - c0
-    c0 = time.process_time()
+
+def _occupancy_free(test, hits_free, buffer, plan, windows, s: BeyondSettings) -> dict:
+    """The paper's pipeline on motion-compensated pseudo-dwells of the free-moving data."""
     omap = RadiationMap(test.bounds, s.voxel_m)
-    windows = {iso: sensor.windows[iso] for iso in test.isotopes}
     for pd in pseudo_dwells(hits_free, buffer, windows, s.imaging, plan.t0, plan.t_end, s.slice_s):
         for d in pd.dwell_images().values():
             omap.update(d)
-    occupancy_free = {
+    return {
         iso: sorted(
             cropped_sources(omap[iso], **s.extraction.kwargs()) if iso in omap else [],
             key=lambda e: (-e.confidence, -e.n_voxels),
         )
         for iso in test.isotopes
     }
+
+
+def _scores(test, occupancy, stop, stop_scene, occupancy_free, free, free_scene) -> dict:
+    return {
+        "occupancy": _score(test, occupancy),
+        "mlem3d": _score(test, {i: a.peaks for i, a in stop.items()}),
+        "fit": _score(test, {i: a.fit.sources for i, a in stop.items()}),
+        "fit_scene": _score(test, {i: f.sources for i, f in stop_scene.items()}),
+        "occupancy_free": _score(test, occupancy_free),
+        "mlem3d_free": _score(test, {i: a.peaks for i, a in free.items()}),
+        "fit_free": _score(test, {i: a.fit.sources for i, a in free.items()}),
+        "fit_scene_free": _score(test, {i: f.sources for i, f in free_scene.items()}),
+    }
+
+
+def _source_rows(test: PassiveTest, poses, scores: dict, s: BeyondSettings) -> list[dict]:
+    rows = []
+    for i, src in enumerate(test.sources):
+        views = sum(expected_cones(test, i, p, test.dwell_s, s) >= s.view_min_cones for p in poses)
+        row = {
+            "isotope": src.isotope,
+            "activity_uCi": src.activity_uci,
+            "position": [float(v) for v in src.position],
+            "views": int(views),
+        }
+        for m in METHODS:
+            row[m] = scores[m][i]
+        rows.append(row)
+    return rows
+
+
+def calibrate(isotopes, settings: BeyondSettings) -> None:
+    """Make sure every isotope's response is calibrated for the campaign's config (a campaign
+    may change the imaging config or the model settings; the trials then read the cache)."""
+    for iso in dict.fromkeys(isotopes):
+        calibrate_response(iso, settings.imaging, settings.model)
+
+
+def run_table1_trial(task: Table1Task) -> dict:
+    """One Table I test, stop-and-dwell and free-moving, every method (see module doc)."""
+    t_wall = time.perf_counter()
+    s = task.settings
+    test = load_passive_test(task.file)
+    calibrate(test.isotopes, s)
+    speed = _speed(task.file)
+    poses = test.camera_poses()
+
+    # ---- stop and dwell: the paper-faithful pipeline on the hits, then ours on the same hits
+    cpu = {}
+    c0 = time.process_time()
+    dwell = _stop_and_dwell(test, task, speed, poses)
+    cpu["simulate+occupancy"] = time.process_time() - c0
+    stop, stop_scene = {}, {}
+    for iso in test.isotopes:
+        data = data_from_dwells(
+            dwell.hit_parts, poses, [test.dwell_s] * len(poses), iso, s.imaging, s.model
+        )
+        stop[iso] = analyze(data, test.bounds, iso, s.mlem3d, s.fit)
+        stop_scene[iso] = _scene_fit(data, test, iso, stop[iso], s)
+        stop[iso].seconds["events"] = data.n
+    # ---- free-moving: patrol the same waypoints for a fraction of the stop-and-dwell time
+    c0 = time.process_time()
+    budget = s.free_fraction * dwell.total_s
+    plan = MotionPlan(
+        test.waypoints, speed, test.camera_mount, back_and_forth=True, duration=budget
+    )
+    rng_free = np.random.default_rng(seed_sequence(s.seed, _key(test.name), task.trial, 101))
+    hits_free = _simulate_free(test, plan, rng_free, s.chunk_s)
+    times, base = plan.odometry(s.odometry_hz)
+    buffer = PoseBuffer(max_gap_s=1.0)
+    buffer.extend(times, [b @ test.camera_mount for b in base])
+    cpu["simulate_free"] = time.process_time() - c0
+    c0 = time.process_time()
+    windows = {iso: dwell.sensor.windows[iso] for iso in test.isotopes}
+    occupancy_free = _occupancy_free(test, hits_free, buffer, plan, windows, s)
     cpu["occupancy_free"] = time.process_time() - c0
     free, free_scene = {}, {}
     for iso in test.isotopes:
@@ -245,48 +304,26 @@ def run_table1_trial(task: Table1Task) -> dict:
         free[iso].seconds["events"] = data.n
         free[iso].seconds["dropped_unposed"] = dropped
 
-    scores = {
-        "occupancy": _score(test, occupancy),
-        "mlem3d": _score(test, {i: a.peaks for i, a in stop.items()}),
-        "fit": _score(test, {i: a.fit.sources for i, a in stop.items()}),
-        "fit_scene": _score(test, {i: f.sources for i, f in stop_scene.items()}),
-        "occupancy_free": _score(test, occupancy_free),
-        "mlem3d_free": _score(test, {i: a.peaks for i, a in free.items()}),
-        "fit_free": _score(test, {i: a.fit.sources for i, a in free.items()}),
-        "fit_scene_free": _score(test, {i: f.sources for i, f in free_scene.items()}),
-    }
-    sources = []
-    for i, src in enumerate(test.sources):
-        views = sum(expected_cones(test, i, p, test.dwell_s, s) >= s.view_min_cones for p in poses)
-        row = {
-            "isotope": src.isotope,
-            "activity_uCi": src.activity_uci,
-            "position": [float(v) for v in src.position],
-            "views": int(views),
-        }
-        for m in METHODS:
-            row[m] = scores[m][i]
-        sources.append(row)
-    fits = {
-        "stop": {i: a.fit.as_dict() for i, a in stop.items()},
-        "free": {i: a.fit.as_dict() for i, a in free.items()},
-    }
+    scores = _scores(test, dwell.occupancy, stop, stop_scene, occupancy_free, free, free_scene)
     return {
         "test": test.name,
         "file": test.file,
         "trial": task.trial,
         "path": test.path_name,
         "dwells": len(poses),
-        "stop_total_s": stop_total_s,
+        "stop_total_s": dwell.total_s,
         "stop_dwell_s": test.dwell_s * len(poses),
         "free_total_s": plan.duration,
         "free_distance_m": plan.distance_m(),
-        "sources": sources,
+        "sources": _source_rows(test, poses, scores, s),
         "fitted_k": {
             "stop": {i: a.fit.k for i, a in stop.items()},
             "free": {i: a.fit.k for i, a in free.items()},
         },
-        "fits": fits,
+        "fits": {
+            "stop": {i: a.fit.as_dict() for i, a in stop.items()},
+            "free": {i: a.fit.as_dict() for i, a in free.items()},
+        },
         "seconds": {
             "stop": {i: a.seconds for i, a in stop.items()},
             "free": {i: a.seconds for i, a in free.items()},
@@ -502,9 +539,7 @@ def warmup() -> None:
         np.tile(np.eye(3), (n, 1, 1)),
         np.zeros((n, 3)),
     )
-    data = ListModeData(
-        wc, Trajectory.from_poses([np.eye(4)], [10.0]), calibrate_response("Cs-137")
-    )
+    data = ListModeData(wc, Trajectory.from_poses([np.eye(4)], [10.0]), load_response("Cs-137"))
     b = np.array([[0.0, 0.0, 0.0], [2.0, 2.0, 2.0]])
     reconstruct(
         data, b, Mlem3dConfig(coarse_voxel_m=0.5, levels=1, coarse_iterations=1, fine_iterations=1)

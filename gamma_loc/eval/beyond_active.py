@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.calibration import calibrate_response
 from gamma_loc.estimation.apsl import FitConfig, fit_sources
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope
@@ -39,7 +40,6 @@ from gamma_loc.sim.paths import MotionPlan
 from gamma_loc.sim.robot import StraightLineRobot
 from gamma_loc.sim.scenario import find_scenario, load_scenario
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.response import calibrate_response
 from gamma_loc.system_model.settings import ModelSettings
 
 DEFAULT_SCENARIO = "cube15_three_cs137"

@@ -8,9 +8,12 @@ from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.imaging.world_cones import WorldCones
 from gamma_loc.system_model.near_field import (
     NO_BOXES,
+    EventArrays,
+    ModelConstants,
     background_density,
-    event_point_values,
+    event_values,
     kernel_table,
+    scene_boxes,
     trajectory_sensitivity,
 )
 from gamma_loc.system_model.response import ResponseModel
@@ -45,14 +48,10 @@ class ListModeData:
         self.beta = np.ascontiguousarray(
             background_density(self.theta, self.kern, self.energy, s.klein_nishina)
         )
-        self.f = np.ascontiguousarray(response.f, dtype=np.float64)
-        self.mu = float(response.mu_air_per_m)
 
     def with_scene(self, obstacles) -> ListModeData:
         """The same data with attenuation by known boxes (``gamma_loc.sim.world.Box``-like) in
         the system model, at the window's mean line (the fit; the 3D MLEM stays without)."""
-        from gamma_loc.system_model.near_field import scene_boxes
-
         out = ListModeData.__new__(ListModeData)
         out.__dict__.update(self.__dict__)
         out.boxes = scene_boxes(obstacles, self.response.line_kev)
@@ -76,49 +75,20 @@ class ListModeData:
     def live_s(self) -> float:
         return self.trajectory.live_s
 
+    @property
+    def events(self) -> EventArrays:
+        """The per-event arrays, grouped for the numba kernels."""
+        return EventArrays(self.apex, self.axis, self.theta, self.kern, self.energy, self.rot)
+
+    @property
+    def model(self) -> ModelConstants:
+        """The response, the settings and the known boxes, grouped for the numba kernels."""
+        return ModelConstants.of(self.response, self.settings, self.boxes)
+
     def values(self, points: np.ndarray, want_grad: bool = False):
         """t (n, K) of every event at points (K, 3), and dt/dx (n, K, 3) if ``want_grad``."""
-        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        t = np.zeros((self.n, len(pts)))
-        grad = np.zeros((self.n, len(pts), 3) if want_grad else (1, 1, 3))
-        if self.n and len(pts):
-            event_point_values(
-                self.apex,
-                self.axis,
-                self.theta,
-                self.kern,
-                self.energy,
-                self.rot,
-                pts,
-                self.f,
-                self.mu,
-                self.settings.r_min_m,
-                self.settings.klein_nishina,
-                bool(want_grad),
-                t,
-                grad,
-                self.boxes,
-            )
-        return (t, grad) if want_grad else t
+        return event_values(self.events, points, self.model, want_grad)
 
     def sensitivity(self, points: np.ndarray, want_grad: bool = False):
         """S (K,) expected imaged events per Bq at points (K, 3); dS/dx (K, 3) if asked."""
-        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        out = np.zeros(len(pts))
-        grad = np.zeros((len(pts), 3) if want_grad else (1, 3))
-        tr = self.trajectory
-        if len(pts) and len(tr):
-            trajectory_sensitivity(
-                tr.positions,
-                tr.rotations,
-                tr.weights,
-                pts,
-                self.f,
-                self.mu,
-                self.settings.r_min_m,
-                bool(want_grad),
-                out,
-                grad,
-                self.boxes,
-            )
-        return (out, grad) if want_grad else out
+        return trajectory_sensitivity(self.trajectory, points, self.model, want_grad)

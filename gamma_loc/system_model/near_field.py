@@ -32,13 +32,70 @@ them). Distances are clamped to ``r_min`` (a source cannot sit inside the camera
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
+from gamma_loc.system_model.area import area_slope, camera_area
+from gamma_loc.system_model.response import ResponseModel
+from gamma_loc.system_model.settings import ModelSettings
 
 FOUR_PI = 4.0 * math.pi
+NO_BOXES = np.zeros((0, 7))
+
+
+class ModelConstants(NamedTuple):
+    """What the kernels need of the response and the settings (a numba-typed tuple)."""
+
+    f: np.ndarray  # (4,) effective-area coefficients, m^2 per decay (:mod:`area`)
+    mu: float  # air attenuation, 1/m
+    r_min: float  # distances below this are clamped
+    use_kn: bool  # Klein-Nishina factor in the ring kernel
+    boxes: np.ndarray  # (B, 7) known attenuating boxes (:func:`scene_boxes`), often none
+
+    @classmethod
+    def of(
+        cls,
+        response: ResponseModel,
+        settings: ModelSettings | None = None,
+        boxes: np.ndarray = NO_BOXES,
+    ) -> ModelConstants:
+        s = settings or ModelSettings()
+        return cls(
+            np.ascontiguousarray(response.f, dtype=np.float64),
+            float(response.mu_air_per_m),
+            float(s.r_min_m),
+            bool(s.klein_nishina),
+            np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, 7),
+        )
+
+
+class EventArrays(NamedTuple):
+    """Per-event constants of the list-mode data (contiguous float64)."""
+
+    apex: np.ndarray  # (n, 3) m, map frame
+    axis: np.ndarray  # (n, 3) unit, map frame
+    theta: np.ndarray  # (n,) cone angle, rad
+    kern: np.ndarray  # (n, 4) ring profile (a1, w1, a2, w2), :func:`kernel_table`
+    energy: np.ndarray  # (n,) keV
+    rot: np.ndarray  # (n, 3, 3) camera -> map
+
+
+class PoseSamples(NamedTuple):
+    """A trajectory's samples: camera positions (m, 3), rotations (m, 3, 3), live s (m,)."""
+
+    positions: np.ndarray
+    rotations: np.ndarray
+    weights: np.ndarray
+
+
+@njit(cache=True, fastmath=True)
+def klein_nishina_ratio(k, c):
+    """Klein-Nishina up to a constant (2 at c = 1) for k = E / m_e c^2 and c = cos(theta)."""
+    p = 1.0 / (1.0 + k * (1.0 - c))
+    return p * p * p + p - p * p * (1.0 - c * c)
 
 
 @njit(cache=True, fastmath=True)
@@ -48,16 +105,35 @@ def _kn_and_slope(e0, c):
     p = 1.0 / (1.0 + k * (1.0 - c))
     dp = k * p * p
     s2 = 1.0 - c * c
-    kn = p * p * p + p - p * p * s2
+    kn = klein_nishina_ratio(k, c)
     dkn = 3.0 * p * p * dp + dp - 2.0 * p * dp * s2 + 2.0 * p * p * c
     return kn, dkn
 
 
-MIN_AREA_M2 = 1e-12
+@njit(cache=True, fastmath=True)
+def radial_term(mu, r, series):
+    """exp(-mu r) / (4 pi r^2). With ``series`` the exponential is its second-order series
+    (the 3D MLEM's inner loop: mu r < 0.2 in any room, 0.1 % off at 0.2)."""
+    if series:
+        mr = mu * r
+        air = 1.0 - mr + 0.5 * mr * mr
+    else:
+        air = math.exp(-mu * r)
+    return air / (FOUR_PI * r * r)
 
 
 @njit(cache=True, fastmath=True)
-def geometry_term(dx, dy, dz, rot, f, mu, r_min, want_grad, grad):
+def point_geometry(rot, f, mu, ux, uy, uz, r, series):
+    """g = A(R^T u) exp(-mu r) / (4 pi r^2) for the unit vector u and the (clamped) distance r
+    (see the module doc); returns (g, area, radial, wx, wy, wz). The one implementation of g:
+    the fit's kernels (:func:`geometry_term`) and the 3D MLEM's rows use it."""
+    area, wx, wy, wz = camera_area(rot, ux, uy, uz, f)
+    radial = radial_term(mu, r, series)
+    return area * radial, area, radial, wx, wy, wz
+
+
+@njit(cache=True, fastmath=True)
+def geometry_term(dx, dy, dz, rot, model, want_grad, grad):
     """g for d = x - apex (see module doc); writes dg/dx into ``grad`` when ``want_grad``.
 
     Returns (g, r, ux, uy, uz)."""
@@ -66,19 +142,13 @@ def geometry_term(dx, dy, dz, rot, f, mu, r_min, want_grad, grad):
         ux, uy, uz = dx / r_true, dy / r_true, dz / r_true
     else:
         ux, uy, uz = 0.0, 0.0, 1.0
+    r_min = model.r_min
+    mu = model.mu
     r = max(r_true, r_min)
-    wx = rot[0, 0] * ux + rot[1, 0] * uy + rot[2, 0] * uz
-    wy = rot[0, 1] * ux + rot[1, 1] * uy + rot[2, 1] * uz
-    wz = rot[0, 2] * ux + rot[1, 2] * uy + rot[2, 2] * uz
-    awz = abs(wz)
-    area = max(f[0] + f[1] * awz + f[2] * wz * wz + f[3] * abs(wx * wy), MIN_AREA_M2)
-    radial = math.exp(-mu * r) / (FOUR_PI * r * r)
-    g = area * radial
+    g, area, radial, wx, wy, wz = point_geometry(rot, model.f, mu, ux, uy, uz, r, False)
     if want_grad:
         # dA/dw, turned to the map (dA/du = R dA/dw); project out the radial part, divide by r
-        sx = f[3] * abs(wy) * (1.0 if wx >= 0 else -1.0)
-        sy = f[3] * abs(wx) * (1.0 if wy >= 0 else -1.0)
-        sz = f[1] * (1.0 if wz >= 0 else -1.0) + 2.0 * f[2] * wz
+        sx, sy, sz = area_slope(model.f, wx, wy, wz)
         qx = rot[0, 0] * sx + rot[0, 1] * sy + rot[0, 2] * sz
         qy = rot[1, 0] * sx + rot[1, 1] * sy + rot[1, 2] * sz
         qz = rot[2, 0] * sx + rot[2, 1] * sy + rot[2, 2] * sz
@@ -109,21 +179,19 @@ def ring_term(c, theta_i, kern, e0, use_kn):
     return gauss, dgauss
 
 
-NO_BOXES = np.zeros((0, 7))
-
-
 @njit(cache=True, fastmath=True)
-def path_transmission(px, py, pz, qx, qy, qz, boxes):
-    """exp(-sum_b mu_b chord_b) along the segment p -> q; ``boxes`` rows (lo xyz, hi xyz, mu/m).
+def path_transmission(p, q, boxes):
+    """exp(-sum_b mu_b chord_b) along the segment p -> q (3,); ``boxes`` rows (lo xyz, hi xyz,
+    mu/m).
 
     Attenuation by a known scene is optional (no rows: 1). Its derivative is left out of the
     gradients: the transmission changes little as a source moves, except across a box's edge."""
     nb = boxes.shape[0]
     if nb == 0:
         return 1.0
-    d0 = qx - px
-    d1 = qy - py
-    d2 = qz - pz
+    d0 = q[0] - p[0]
+    d1 = q[1] - p[1]
+    d2 = q[2] - p[2]
     length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     optical = 0.0
     for b in range(nb):
@@ -131,17 +199,16 @@ def path_transmission(px, py, pz, qx, qy, qz, boxes):
         t_hi = 1.0
         inside = True
         for a in range(3):
-            p = px if a == 0 else (py if a == 1 else pz)
             d = d0 if a == 0 else (d1 if a == 1 else d2)
             lo = boxes[b, a]
             hi = boxes[b, 3 + a]
             if abs(d) < 1e-300:
-                if p < lo or p > hi:
+                if p[a] < lo or p[a] > hi:
                     inside = False
                     break
                 continue
-            t1 = (lo - p) / d
-            t2 = (hi - p) / d
+            t1 = (lo - p[a]) / d
+            t2 = (hi - p[a]) / d
             if t1 > t2:
                 t1, t2 = t2, t1
             t_lo = max(t_lo, t1)
@@ -154,48 +221,33 @@ def path_transmission(px, py, pz, qx, qy, qz, boxes):
     return math.exp(-optical)
 
 
-def _event_point_values(
-    apex,
-    axis,
-    theta,
-    kern,
-    energy,
-    rot,
-    points,
-    f,
-    mu,
-    r_min,
-    use_kn,
-    want_grad,
-    t_out,
-    grad_out,
-    boxes,
-):
+@njit(cache=True, fastmath=True)
+def seen_geometry(p, q, rot, model, want_grad, grad):
+    """:func:`geometry_term` of a point q (3,) seen from p (3,) (an apex or a camera position),
+    times the known boxes' transmission along p -> q (also applied to ``grad``)."""
+    g, r, ux, uy, uz = geometry_term(
+        q[0] - p[0], q[1] - p[1], q[2] - p[2], rot, model, want_grad, grad
+    )
+    if model.boxes.shape[0]:
+        tr = path_transmission(p, q, model.boxes)
+        g *= tr
+        if want_grad:
+            grad *= tr
+    return g, r, ux, uy, uz
+
+
+def _event_point_values(events, points, model, want_grad, t_out, grad_out):
     """t_out[i, k] = t_i(points[k]); grad_out[i, k] = dt_i/dx at points[k] (if want_grad)."""
-    n = theta.size
-    kk = points.shape[0]
-    for i in prange(n):
+    apex, axis = events.apex, events.axis
+    for i in prange(events.theta.size):
         g3 = np.zeros(3)
         ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-        for k in range(kk):
-            dx = points[k, 0] - apex[i, 0]
-            dy = points[k, 1] - apex[i, 1]
-            dz = points[k, 2] - apex[i, 2]
-            g, r, ux, uy, uz = geometry_term(dx, dy, dz, rot[i], f, mu, r_min, want_grad, g3)
-            if boxes.shape[0]:
-                tr = path_transmission(
-                    apex[i, 0],
-                    apex[i, 1],
-                    apex[i, 2],
-                    points[k, 0],
-                    points[k, 1],
-                    points[k, 2],
-                    boxes,
-                )
-                g *= tr
-                g3 *= tr
+        for k in range(points.shape[0]):
+            g, r, ux, uy, uz = seen_geometry(
+                apex[i], points[k], events.rot[i], model, want_grad, g3
+            )
             c = ux * ax + uy * ay + uz * az
-            kv, dk = ring_term(c, theta[i], kern[i], energy[i], use_kn)
+            kv, dk = ring_term(c, events.theta[i], events.kern[i], events.energy[i], model.use_kn)
             t_out[i, k] = g * kv
             if want_grad:
                 # dc/dx = (n - c u) / r
@@ -207,44 +259,22 @@ def _event_point_values(
                 grad_out[i, k, 2] = g3[2] * kv + g * dk * gz
 
 
-def _trajectory_sensitivity(
-    positions, rotations, weights, points, f, mu, r_min, want_grad, out, grad_out, boxes
-):
+def _trajectory_sensitivity(poses, points, model, want_grad, out, grad_out):
     """out[k] = S(points[k]) (expected imaged events per Bq); grad_out[k] = dS/dx."""
-    m = weights.size
+    weights = poses.weights
     for k in prange(points.shape[0]):
         g3 = np.zeros(3)
         acc = 0.0
         gx = 0.0
         gy = 0.0
         gz = 0.0
-        for s in range(m):
+        for s in range(weights.size):
             w = weights[s]
             if w <= 0:
                 continue
-            g, _, _, _, _ = geometry_term(
-                points[k, 0] - positions[s, 0],
-                points[k, 1] - positions[s, 1],
-                points[k, 2] - positions[s, 2],
-                rotations[s],
-                f,
-                mu,
-                r_min,
-                want_grad,
-                g3,
+            g, _, _, _, _ = seen_geometry(
+                poses.positions[s], points[k], poses.rotations[s], model, want_grad, g3
             )
-            if boxes.shape[0]:
-                tr = path_transmission(
-                    positions[s, 0],
-                    positions[s, 1],
-                    positions[s, 2],
-                    points[k, 0],
-                    points[k, 1],
-                    points[k, 2],
-                    boxes,
-                )
-                g *= tr
-                g3 *= tr
             acc += w * g
             if want_grad:
                 gx += w * g3[0]
@@ -269,60 +299,39 @@ _ts = {
 }
 
 
-def event_point_values(
-    apex,
-    axis,
-    theta,
-    kern,
-    energy,
-    rot,
-    points,
-    f,
-    mu,
-    r_min,
-    use_kn,
-    want_grad,
-    t_out,
-    grad_out,
-    boxes=NO_BOXES,
-) -> None:
-    """See :func:`_event_point_values` (parallel for large problems only)."""
-    big = theta.size * points.shape[0] >= PARALLEL_MIN_PAIRS
-    _epv[big](
-        apex,
-        axis,
-        theta,
-        kern,
-        energy,
-        rot,
-        points,
-        f,
-        mu,
-        r_min,
-        use_kn,
-        want_grad,
-        t_out,
-        grad_out,
-        boxes,
-    )
+def _points(points: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+
+
+def event_values(
+    events: EventArrays, points: np.ndarray, model: ModelConstants, want_grad: bool = False
+):
+    """t (n, K) of every event at points (K, 3), and dt/dx (n, K, 3) if ``want_grad``
+    (parallel for large problems only)."""
+    pts = _points(points)
+    n = events.theta.size
+    t = np.zeros((n, len(pts)))
+    grad = np.zeros((n, len(pts), 3) if want_grad else (1, 1, 3))
+    if n and len(pts):
+        big = n * len(pts) >= PARALLEL_MIN_PAIRS
+        _epv[big](events, pts, model, bool(want_grad), t, grad)
+    return (t, grad) if want_grad else t
 
 
 def trajectory_sensitivity(
-    positions,
-    rotations,
-    weights,
-    points,
-    f,
-    mu,
-    r_min,
-    want_grad,
-    out,
-    grad_out,
-    boxes=NO_BOXES,
-) -> None:
-    """See :func:`_trajectory_sensitivity` (parallel for large problems only)."""
-    big = weights.size * points.shape[0] >= PARALLEL_MIN_PAIRS
-    _ts[big](positions, rotations, weights, points, f, mu, r_min, want_grad, out, grad_out, boxes)
+    poses: PoseSamples, points: np.ndarray, model: ModelConstants, want_grad: bool = False
+):
+    """S (K,) expected imaged events per Bq at points (K, 3) along the trajectory ``poses``
+    (a :class:`PoseSamples` or a :class:`~gamma_loc.geometry.trajectory.Trajectory`), and
+    dS/dx (K, 3) if ``want_grad`` (parallel for large problems only)."""
+    samples = PoseSamples(poses.positions, poses.rotations, poses.weights)
+    pts = _points(points)
+    out = np.zeros(len(pts))
+    grad = np.zeros((len(pts), 3) if want_grad else (1, 3))
+    if len(pts) and samples.weights.size:
+        big = samples.weights.size * len(pts) >= PARALLEL_MIN_PAIRS
+        _ts[big](samples, pts, model, bool(want_grad), out, grad)
+    return (out, grad) if want_grad else out
 
 
 def scene_boxes(obstacles, line_kev: float) -> np.ndarray:

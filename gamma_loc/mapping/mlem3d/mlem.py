@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -36,53 +37,75 @@ from numba import njit, prange
 
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.near_field import background_density, kernel_table
+from gamma_loc.system_model.near_field import (
+    background_density,
+    kernel_table,
+    klein_nishina_ratio,
+    point_geometry,
+)
 
 _TINY = 1e-300
 
 
+class MlemEvents(NamedTuple):
+    """Per-event constants of the MLEM's rows (contiguous float64)."""
+
+    apex: np.ndarray  # (n, 3)
+    axis: np.ndarray  # (n, 3)
+    cos_th: np.ndarray  # (n,) cone angle's cosine and sine
+    sin_th: np.ndarray
+    core_var: np.ndarray  # (n,) (core sigma)^2, rad^2
+    energy: np.ndarray  # (n,) keV
+    rot: np.ndarray  # (n, 3, 3) camera -> map
+    beta: np.ndarray  # (n,) background density of the truncated core kernel
+
+
+class MlemVoxels(NamedTuple):
+    centres: np.ndarray  # (J, 3)
+    half_var: np.ndarray  # (J,) h^2 / 12: a voxel's own extent, m^2
+    hv_max: float  # half_var.max()
+
+
+class MlemConstants(NamedTuple):
+    f: np.ndarray  # (4,) effective-area coefficients
+    mu: float  # air, 1/m
+    r_min: float
+    use_kn: bool
+    cutoff: float  # of the core ring profile, sigma
+    near_m: float  # see :class:`Mlem3dConfig`
+
+
+class EmBuffers(NamedTuple):
+    """Chunks of events (``bounds``) and each chunk's back projection and log-likelihood."""
+
+    bounds: np.ndarray  # (chunks + 1,) int64
+    back: np.ndarray  # (chunks, J)
+    back_bg: np.ndarray  # (chunks,)
+    logf: np.ndarray  # (chunks,)
+
+
 @njit(cache=True, fastmath=True)
-def _event_row(
-    i,
-    apex,
-    axis,
-    cos_th,
-    sin_th,
-    core_var,
-    energy,
-    rot,
-    centres,
-    half_var,
-    hv_max,
-    f,
-    mu,
-    r_min,
-    cutoff,
-    use_kn,
-    near_m,
-    idx,
-    val,
-):
+def _event_row(i, ev, vox, k, idx, val):
     """t_ij of event i over all voxels into (idx, val); returns the count.
 
-    The angular offset uses 2 (1 - cos(delta)) for delta^2 (cos delta from c and the cone's
-    cos / sin: no acos), 1.6 % short at 25 deg, where the kernel is already ~3 sigma out; the
-    attenuation exp(-mu r) uses its second-order series (mu r < 0.2 in any room)."""
-    ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-    ct = cos_th[i]
-    st = sin_th[i]
-    v0 = core_var[i]
-    vmax = v0 + hv_max / (near_m * near_m)
-    band = cutoff * math.sqrt(vmax)
+    g_i(c_j) is the system model's (:func:`point_geometry`, air by its second-order series,
+    mu r < 0.2 in any room). The angular offset uses 2 (1 - cos(delta)) for delta^2 (cos delta
+    from c and the cone's cos / sin: no acos), 1.6 % short at 25 deg, where the kernel is
+    already ~3 sigma out."""
+    ax, ay, az = ev.axis[i, 0], ev.axis[i, 1], ev.axis[i, 2]
+    ct = ev.cos_th[i]
+    st = ev.sin_th[i]
+    v0 = ev.core_var[i]
+    vmax = v0 + vox.hv_max / (k.near_m * k.near_m)
+    band = k.cutoff * math.sqrt(vmax)
     th = math.atan2(st, ct)
     c_hi = math.cos(max(0.0, th - band))
     c_lo = math.cos(min(math.pi, th + band))
-    cut2 = cutoff * cutoff
-    r00, r01, r02 = rot[i, 0, 0], rot[i, 0, 1], rot[i, 0, 2]
-    r10, r11, r12 = rot[i, 1, 0], rot[i, 1, 1], rot[i, 1, 2]
-    r20, r21, r22 = rot[i, 2, 0], rot[i, 2, 1], rot[i, 2, 2]
-    kn_k = energy[i] / 510.99895
-    px, py, pz = apex[i, 0], apex[i, 1], apex[i, 2]
+    cut2 = k.cutoff * k.cutoff
+    rot = ev.rot[i]
+    kn_k = ev.energy[i] / 510.99895
+    px, py, pz = ev.apex[i, 0], ev.apex[i, 1], ev.apex[i, 2]
+    centres = vox.centres
     nb = 0
     for j in range(centres.shape[0]):
         dx = centres[j, 0] - px
@@ -95,98 +118,49 @@ def _event_row(
         c = (dx * ax + dy * ay + dz * az) * inv_r
         if c < c_lo or c > c_hi:
             continue
-        r = r2 * inv_r
-        rr = max(r, r_min)
-        var = v0 + half_var[j] / (rr * rr)
+        rr = max(r2 * inv_r, k.r_min)
+        var = v0 + vox.half_var[j] / (rr * rr)
         cos_delta = c * ct + math.sqrt(max(1.0 - c * c, 0.0)) * st
         q = 2.0 * (1.0 - cos_delta) / var
         if q > cut2:
             continue
-        ux, uy, uz = dx * inv_r, dy * inv_r, dz * inv_r
-        wx = r00 * ux + r10 * uy + r20 * uz
-        wy = r01 * ux + r11 * uy + r21 * uz
-        wz = r02 * ux + r12 * uy + r22 * uz
-        area = f[0] + f[1] * abs(wz) + f[2] * wz * wz + f[3] * abs(wx * wy)
-        mr = mu * rr
-        radial = (1.0 - mr + 0.5 * mr * mr) / (12.566370614359172 * rr * rr)
-        k = math.exp(-0.5 * q) / math.sqrt(var)
-        if use_kn:
-            p = 1.0 / (1.0 + kn_k * (1.0 - c))
-            k *= p * p * (p + 1.0 / p - (1.0 - c * c))
+        g, _, _, _, _, _ = point_geometry(
+            rot, k.f, k.mu, dx * inv_r, dy * inv_r, dz * inv_r, rr, True
+        )
+        ring = math.exp(-0.5 * q) / math.sqrt(var)
+        if k.use_kn:
+            ring *= klein_nishina_ratio(kn_k, c)
         idx[nb] = j
-        val[nb] = max(area, 1e-12) * radial * k
+        val[nb] = g * ring
         nb += 1
     return nb
 
 
-def _em_pass_py(
-    apex,
-    axis,
-    cos_th,
-    sin_th,
-    core_var,
-    energy,
-    rot,
-    beta,
-    centres,
-    half_var,
-    f,
-    mu,
-    r_min,
-    cutoff,
-    use_kn,
-    near_m,
-    lam,
-    lam_bg,
-    bounds,
-    back,
-    back_bg,
-    logf,
-):
+def _em_pass_py(ev, vox, k, lam, lam_bg, buf):
     """One MLEM iteration's projections: back[c] += t_ij / f_i over chunk c's events."""
-    nvox = centres.shape[0]
-    hv_max = half_var.max()
+    nvox = vox.centres.shape[0]
+    bounds = buf.bounds
     for c in prange(bounds.size - 1):
         idx = np.empty(nvox, dtype=np.int32)
         val = np.empty(nvox, dtype=np.float64)
-        b = back[c]
+        b = buf.back[c]
         b[:] = 0.0
         bb = 0.0
         lf = 0.0
         for i in range(bounds[c], bounds[c + 1]):
-            nb = _event_row(
-                i,
-                apex,
-                axis,
-                cos_th,
-                sin_th,
-                core_var,
-                energy,
-                rot,
-                centres,
-                half_var,
-                hv_max,
-                f,
-                mu,
-                r_min,
-                cutoff,
-                use_kn,
-                near_m,
-                idx,
-                val,
-            )
-            fwd = beta[i] * lam_bg
-            for k in range(nb):
-                fwd += val[k] * lam[idx[k]]
+            nb = _event_row(i, ev, vox, k, idx, val)
+            fwd = ev.beta[i] * lam_bg
+            for m in range(nb):
+                fwd += val[m] * lam[idx[m]]
             if not (fwd > 1e-300):
                 continue
             inv = 1.0 / fwd
-            for k in range(nb):
-                b[idx[k]] += val[k] * inv
-            bb += beta[i] * inv
+            for m in range(nb):
+                b[idx[m]] += val[m] * inv
+            bb += ev.beta[i] * inv
             lf += math.log(fwd)
-        back_bg[c] = bb
-        logf[c] = lf
+        buf.back_bg[c] = bb
+        buf.logf[c] = lf
 
 
 _em_pass = {
@@ -288,54 +262,51 @@ class Mlem3d:
         # background density of the truncated core kernel, on the 1/sqrt(var) scale of _event_row
         beta = background_density(data.theta, core, data.energy, s.klein_nishina)
         self.beta = np.ascontiguousarray(beta)
+        self.events = MlemEvents(
+            data.apex,
+            data.axis,
+            self.cos_th,
+            self.sin_th,
+            self.core_var,
+            data.energy,
+            data.rot,
+            self.beta,
+        )
+        self.constants = MlemConstants(
+            np.ascontiguousarray(data.response.f, dtype=np.float64),
+            float(data.response.mu_air_per_m),
+            float(s.r_min_m),
+            bool(s.klein_nishina),
+            float(self.config.cutoff_sigma),
+            float(self.config.near_m),
+        )
 
     def _iterate(
         self, vox: VoxelSet, lam: np.ndarray, lam_bg: float, iterations: int, trace: list[float]
     ) -> tuple[np.ndarray, float, np.ndarray]:
         d = self.data
-        cfg = self.config
         sens = d.sensitivity(vox.centres)
         sens = np.where(sens > 0, sens, 0.0)
         inv_s = np.where(sens > 0, 1.0 / np.maximum(sens, _TINY), 0.0)
         live = max(d.live_s, 1e-9)
         half_var = np.ascontiguousarray(vox.size**2 / 12.0)
+        voxels = MlemVoxels(vox.centres, half_var, float(half_var.max()))
         n = d.n
         parallel = n * len(vox) >= PARALLEL_MIN_PAIRS and numba.get_num_threads() > 1
         chunks = max(1, min(n, 4 * numba.get_num_threads())) if parallel else 1
-        bounds = np.linspace(0, n, chunks + 1).astype(np.int64)
-        back = np.zeros((chunks, len(vox)))
-        back_bg = np.zeros(chunks)
-        logf = np.zeros(chunks)
+        buf = EmBuffers(
+            np.linspace(0, n, chunks + 1).astype(np.int64),
+            np.zeros((chunks, len(vox))),
+            np.zeros(chunks),
+            np.zeros(chunks),
+        )
         em = _em_pass[parallel]
         lam = np.ascontiguousarray(lam, dtype=np.float64)
         for _ in range(int(iterations)):
-            em(
-                d.apex,
-                d.axis,
-                self.cos_th,
-                self.sin_th,
-                self.core_var,
-                d.energy,
-                d.rot,
-                self.beta,
-                vox.centres,
-                half_var,
-                d.f,
-                d.mu,
-                d.settings.r_min_m,
-                cfg.cutoff_sigma,
-                d.settings.klein_nishina,
-                cfg.near_m,
-                lam,
-                lam_bg,
-                bounds,
-                back,
-                back_bg,
-                logf,
-            )
-            trace.append(float(logf.sum() - sens @ lam - lam_bg * live))
-            lam = lam * back.sum(axis=0) * inv_s
-            lam_bg = lam_bg * float(back_bg.sum()) / live
+            em(self.events, voxels, self.constants, lam, lam_bg, buf)
+            trace.append(float(buf.logf.sum() - sens @ lam - lam_bg * live))
+            lam = lam * buf.back.sum(axis=0) * inv_s
+            lam_bg = lam_bg * float(buf.back_bg.sum()) / live
             lam[~np.isfinite(lam)] = 0.0
         return lam, float(lam_bg), sens
 

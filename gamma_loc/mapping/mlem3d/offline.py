@@ -23,7 +23,7 @@ from gamma_loc.imaging.world_cones import WorldCones, cones_from_buffer, cones_w
 from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig, Mlem3dResult, reconstruct
 from gamma_loc.mapping.mlem3d.peaks import MapPeak, map_peaks
 from gamma_loc.system_model.data import ListModeData
-from gamma_loc.system_model.response import calibrate_response
+from gamma_loc.system_model.response import load_response
 from gamma_loc.system_model.settings import ModelSettings
 
 
@@ -49,7 +49,7 @@ def data_from_dwells(
         ]
     )
     traj = Trajectory.from_poses(poses, durations)
-    return ListModeData(cones, traj, calibrate_response(window.label, config, settings), settings)
+    return ListModeData(cones, traj, load_response(window.label, config, settings), settings)
 
 
 def data_from_stream(
@@ -72,7 +72,7 @@ def data_from_stream(
     if intervals is None:
         intervals = live_intervals(hits["t"], max_gap_s) if hits.size else []
     traj = Trajectory.from_buffer(buffer, intervals, step_s)
-    resp = calibrate_response(window.label, config, settings)
+    resp = load_response(window.label, config, settings)
     return ListModeData(wc, traj, resp, settings), dropped
 
 

@@ -16,8 +16,9 @@ import numpy as np
 from gamma_loc.estimation.scan import grid_points
 from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.physics.isotopes import UCI_TO_BQ
-from gamma_loc.system_model.near_field import trajectory_sensitivity
+from gamma_loc.system_model.near_field import ModelConstants, trajectory_sensitivity
 from gamma_loc.system_model.response import ResponseModel
+from gamma_loc.system_model.settings import ModelSettings
 
 
 @dataclass
@@ -36,21 +37,8 @@ class CoverageMap:
 
     def update(self, trajectory: Trajectory, response: ResponseModel, r_min: float = 0.05):
         """Recompute the expected events of the test source in every cell."""
-        out = np.zeros(len(self.centres))
-        grad = np.zeros((1, 3))
-        if len(trajectory):
-            trajectory_sensitivity(
-                trajectory.positions,
-                trajectory.rotations,
-                trajectory.weights,
-                np.ascontiguousarray(self.centres),
-                response.f,
-                response.mu_air_per_m,
-                r_min,
-                False,
-                out,
-                grad,
-            )
+        model = ModelConstants.of(response, ModelSettings(r_min_m=r_min))
+        out = trajectory_sensitivity(trajectory, self.centres, model)
         self.expected = out * self.activity_uci * UCI_TO_BQ
         return self
 
