@@ -69,6 +69,17 @@ def _jsonable(obj):
     return obj
 
 
+def _campaign(args: argparse.Namespace, trial, tasks, warmup, label: str, summarize, settings):
+    """Run the trials (``args.jobs`` workers); returns (records, timing, summary)."""
+    from gamma_loc.eval.campaign import run_tasks
+
+    records, timing = run_tasks(trial, tasks, args.jobs, warmup, label, not args.no_progress)
+    summary = summarize(records, settings)
+    summary["settings"] = _jsonable(settings)
+    summary["timing"] = timing.as_dict()
+    return records, timing, summary
+
+
 def _write_jsonl(path: Path, records: list[dict]) -> None:
     with path.open("w") as f:
         for r in records:
@@ -94,7 +105,6 @@ def run(args: argparse.Namespace) -> int:
 
 def run_table1(args: argparse.Namespace, out: Path) -> dict:
     from gamma_loc.eval import beyond
-    from gamma_loc.eval.campaign import run_tasks
     from gamma_loc.eval.scenarios import load_passive_test
     from gamma_loc.sim.scenario import ScenarioError, find_scenario
 
@@ -112,17 +122,15 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
     print("beyond table1: calibrating the response per isotope ...", file=sys.stderr)
     beyond.calibrate([i for t in tests for i in t.isotopes], settings)
     tasks = [beyond.Table1Task(t.file, i, settings) for i in range(args.trials) for t in tests]
-    records, timing = run_tasks(
+    records, timing, summary = _campaign(
+        args,
         beyond.run_table1_trial,
         tasks,
-        args.jobs,
         beyond.warmup,
         "beyond table1",
-        not args.no_progress,
+        beyond.summarize_table1,
+        settings,
     )
-    summary = beyond.summarize_table1(records, settings)
-    summary["settings"] = _jsonable(settings)
-    summary["timing"] = timing.as_dict()
     (out / "beyond_table1.json").write_text(json.dumps(summary, indent=2, default=float))
     md = (
         "# Beyond the paper on Table I (localization error, m; mean over trials)\n\n"
@@ -143,7 +151,6 @@ def run_table1(args: argparse.Namespace, out: Path) -> dict:
 def run_multisource(args: argparse.Namespace, out: Path) -> dict:
     from gamma_loc.calibration import calibrate_response
     from gamma_loc.eval import beyond_active
-    from gamma_loc.eval.campaign import run_tasks
     from gamma_loc.sim.scenario import ScenarioError, find_scenario, load_scenario
 
     try:
@@ -164,17 +171,15 @@ def run_multisource(args: argparse.Namespace, out: Path) -> dict:
     for iso in dict.fromkeys(s.isotope.name for s in scenario.sources):
         calibrate_response(iso, settings.imaging, settings.model)
     tasks = [beyond_active.SearchTask(settings, i) for i in range(args.trials)]
-    records, timing = run_tasks(
+    records, timing, summary = _campaign(
+        args,
         beyond_active.run_search_trial,
         tasks,
-        args.jobs,
         beyond_active.warmup,
         "multi-source search",
-        not args.no_progress,
+        beyond_active.summarize,
+        settings,
     )
-    summary = beyond_active.summarize(records, settings)
-    summary["settings"] = _jsonable(settings)
-    summary["timing"] = timing.as_dict()
     tag = "multisource_free" if args.free_moving else "multisource"
     (out / f"beyond_{tag}.json").write_text(json.dumps(summary, indent=2, default=float))
     (out / f"beyond_{tag}.md").write_text(beyond_active.markdown(summary, timing))

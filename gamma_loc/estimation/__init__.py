@@ -1,10 +1,13 @@
 """Source estimation: list-mode ML point-source fits (position, activity, background).
 
-Unbinned (extended) Poisson likelihood of all imaged events of a mission, with the near-field
-system model of :mod:`gamma_loc.system_model.near_field`; sources are added one at a time (as
-LBNL's Additive Point Source Localization, Vavrek et al., IEEE TNS 2020) and K is chosen by an
-information criterion (BIC by default); the covariance of every fitted parameter comes from the
-Fisher information. Pure numpy/numba/scipy (no ROS).
+Holds the statistics, not the physics: the unbinned (extended) Poisson likelihood of all imaged
+events of a mission and its Fisher information (:mod:`likelihood`), the additive step's scan of
+candidate points (:mod:`scan`), APSL (:mod:`apsl`: sources added one at a time, as LBNL's
+Additive Point Source Localization, Vavrek et al., IEEE TNS 2020, with K chosen by an
+information criterion, BIC by default, and the covariance of every parameter from the Fisher
+information), and the one source table every mapper mode publishes (:mod:`table`). The events'
+expected rates come from the system model (:mod:`gamma_loc.system_model`); its constants from
+:mod:`gamma_loc.calibration`, which sits above this package. Pure numpy/numba/scipy (no ROS).
 """
 
 from gamma_loc.estimation.apsl import FitConfig, FitResult, FittedSource, fit_sources

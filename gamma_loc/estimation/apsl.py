@@ -28,7 +28,7 @@ from scipy.optimize import minimize
 
 from gamma_loc.estimation.likelihood import fisher_information, fit_activities, objective
 from gamma_loc.estimation.scan import grid_points, scan_gain
-from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.estimation.table import SourceEstimate, position_fields
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.data import ListModeData
 
@@ -101,12 +101,8 @@ class FittedSource:
         )
 
     def as_dict(self) -> dict:
-        x, y, z = (float(v) for v in self.position)
         return {
-            "x": x,
-            "y": y,
-            "z": z,
-            "isotope": self.isotope,
+            **position_fields(self.position, self.isotope),
             "activity_uCi": float(self.activity_uci),
             "activity_sigma_uCi": self.activity_sigma_uci,
             "position_sigma_m": self.position_sigma_m,

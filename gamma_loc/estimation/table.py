@@ -28,6 +28,12 @@ def spread_of(covariance: np.ndarray) -> float:
     return float(np.sqrt(max(float(eig[-1]), 0.0)))
 
 
+def position_fields(position, isotope: str) -> dict:
+    """``{"x", "y", "z", "isotope"}`` of an estimate: the common head of every source's dict."""
+    x, y, z = (float(v) for v in np.asarray(position, dtype=np.float64).reshape(3))
+    return {"x": x, "y": y, "z": z, "isotope": isotope}
+
+
 def _isotropic(spread_m: float) -> np.ndarray:
     return np.eye(3) * (spread_m * spread_m if math.isfinite(spread_m) else math.inf)
 

@@ -16,17 +16,23 @@ a source's cones to the flat background term, which biases fitted activities low
 satellite "sources" around real ones. Per event the kernel is stored as (a1, w1, a2, w2):
 R = w1 exp(-a1 d^2) + w2 exp(-a2 d^2).
 
-A(w) is the per-decay effective area for imaged events in the window (calibrated on the Monte
-Carlo camera, :mod:`gamma_loc.system_model.response`). Factors of t_i that do not depend on x
-cancel in list-mode MLEM and in the point-source likelihood as long as the background term uses the
-same kernel (:func:`background_density`), so K is left unnormalised.
+A(w) is the per-decay effective area for imaged events in the window (:mod:`area`; its
+coefficients are calibrated on the Monte Carlo camera, :mod:`gamma_loc.system_model.response`).
+g is computed in one place, :func:`point_geometry`, for the fit's kernels here and the 3D MLEM's
+rows (:mod:`gamma_loc.mapping.mlem3d.mlem`, which takes the air term's series). Factors of
+t_i that do not depend on x cancel in list-mode MLEM and in the point-source likelihood as long
+as the background term uses the same kernel (:func:`background_density`), so K is left
+unnormalised.
 
 The sensitivity of x is the same geometry integrated along the trajectory (camera centre,
 rotation, live seconds per sample): S(x) = sum_m w_m A(R_m^T u_m) exp(-mu r_m) / (4 pi r_m^2),
 the expected number of imaged events per becquerel at x.
 
 Gradients with respect to x are analytic (the fit's optimiser and its Fisher information use
-them). Distances are clamped to ``r_min`` (a source cannot sit inside the camera).
+them). Distances are clamped to ``r_min`` (a source cannot sit inside the camera). The kernels
+take grouped arrays (:class:`EventArrays`, :class:`PoseSamples`) and the model's constants
+(:class:`ModelConstants`) as numba-typed named tuples; :func:`event_values` and
+:func:`trajectory_sensitivity` allocate the outputs and pick the serial or parallel build.
 """
 
 from __future__ import annotations
@@ -287,16 +293,19 @@ def _trajectory_sensitivity(poses, points, model, want_grad, out, grad_out):
             grad_out[k, 2] = gz
 
 
-# Waking the second thread costs milliseconds on a busy machine; small problems run serially.
+def serial_and_parallel(kernel, **options) -> dict:
+    """``{True: parallel, False: serial}`` numba builds of a kernel that loops with prange
+    (waking the second thread costs milliseconds on a busy machine: small problems run
+    serially)."""
+    return {
+        parallel: njit(cache=True, fastmath=True, parallel=parallel, **options)(kernel)
+        for parallel in (True, False)
+    }
+
+
 PARALLEL_MIN_PAIRS = 200_000
-_epv = {
-    True: njit(cache=True, parallel=True, fastmath=True)(_event_point_values),
-    False: njit(cache=True, fastmath=True)(_event_point_values),
-}
-_ts = {
-    True: njit(cache=True, parallel=True, fastmath=True)(_trajectory_sensitivity),
-    False: njit(cache=True, fastmath=True)(_trajectory_sensitivity),
-}
+_epv = serial_and_parallel(_event_point_values)
+_ts = serial_and_parallel(_trajectory_sensitivity)
 
 
 def _points(points: np.ndarray) -> np.ndarray:

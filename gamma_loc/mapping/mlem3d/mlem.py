@@ -42,6 +42,7 @@ from gamma_loc.system_model.near_field import (
     kernel_table,
     klein_nishina_ratio,
     point_geometry,
+    serial_and_parallel,
 )
 
 _TINY = 1e-300
@@ -163,10 +164,7 @@ def _em_pass_py(ev, vox, k, lam, lam_bg, buf):
         buf.logf[c] = lf
 
 
-_em_pass = {
-    True: njit(cache=True, nogil=True, fastmath=True, parallel=True)(_em_pass_py),
-    False: njit(cache=True, nogil=True, fastmath=True)(_em_pass_py),
-}
+_em_pass = serial_and_parallel(_em_pass_py, nogil=True)
 PARALLEL_MIN_PAIRS = 2_000_000
 
 

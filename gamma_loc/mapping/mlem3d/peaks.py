@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gamma_loc.estimation.table import spread_of
+from gamma_loc.estimation.table import position_fields, spread_of
 from gamma_loc.mapping.mlem3d.mlem import Mlem3dResult
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 
@@ -30,12 +30,8 @@ class MapPeak:
     isotope: str = ""
 
     def as_dict(self) -> dict:
-        x, y, z = (float(v) for v in self.position)
         return {
-            "x": x,
-            "y": y,
-            "z": z,
-            "isotope": self.isotope,
+            **position_fields(self.position, self.isotope),
             "activity_uCi": self.activity_uci,
             "spread_m": self.spread_m,
         }
