@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gamma_loc.calibration import calibrate_response
-from gamma_loc.estimation.apsl import FitConfig, fit_sources
+from gamma_loc.estimation.apsl import FitConfig, FittedSource, fit_sources
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope, mean_error
 from gamma_loc.eval.scenarios import PassiveTest, load_passive_test
@@ -132,11 +132,14 @@ def _score(test: PassiveTest, per_iso: dict[str, list], extra: dict | None = Non
                 "error_m": m.error_m,
                 "estimate": None if e is None else [float(v) for v in e.position],
             }
-            if e is not None and hasattr(e, "activity_uci"):
-                row["activity_uCi"] = float(e.activity_uci)
-                if hasattr(e, "activity_sigma_uci"):
-                    row["activity_sigma_uCi"] = float(e.activity_sigma_uci)
-                    row["position_sigma_m"] = float(e.position_sigma_m)
+            # activities where the method estimates them (map peaks, fits; the occupancy
+            # table's rows carry NaN), their sigmas where it is a fit
+            activity = float(getattr(e, "activity_uci", math.nan))
+            if math.isfinite(activity):
+                row["activity_uCi"] = activity
+            if isinstance(e, FittedSource):
+                row["activity_sigma_uCi"] = float(e.activity_sigma_uci)
+                row["position_sigma_m"] = float(e.position_sigma_m)
             out[i] = row
     return out
 
