@@ -2,6 +2,7 @@
 #   ros2 param describe /radiation_mapper <name>   or docs/mapping.md
 radiation_mapper:
   ros__parameters:
+    mode: occupancy                             # occupancy (the paper) | mlem3d (docs/beyond.md)
     bounds: [0.0, 0.0, 0.0, 15.0, 15.0, 15.0]   # map box [xmin, ymin, zmin, xmax, ymax, zmax], m
     voxel_size: 0.10                            # m (the paper's 10 cm)
     occupancy_threshold: 0.5                    # Algorithm 1: p >= this is a positive measurement

@@ -6,44 +6,38 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
+from helpers.mapper_inputs import sharp_dwell
 from ros_harness import ConsoleProcess, spin_until
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.dwell import DwellImage
-from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.nodes.common import latched_qos
 from msg_adapters.dwell import dwell_to_messages
+from msg_adapters.estimates import estimates_from_message
 from msg_adapters.pointcloud import pointcloud2_to_array
 
 pytestmark = pytest.mark.ros
 
 SOURCE = np.array([3.2, 2.6, 1.1])
-SKY = SkyGrid.from_resolution(3.0)
 BOUNDS = "[0.0, 0.0, 0.0, 5.0, 4.0, 3.0]"
+REMOVED_TOPICS = ("/radiation_map/sources/covariance", "/radiation_map/sources/activity")
 
 
 def _dwell(n: int) -> DwellImage:
-    """A sharp synthetic sky image of SOURCE seen from the n-th pose on a straight path."""
-    pose = make_pose([0.8 + 1.5 * n, 0.8, 0.4], rpy_to_matrix(0.0, 0.0, 0.3 * n))
-    d = pose[:3, :3].T @ (SOURCE - pose[:3, 3])
-    d /= np.linalg.norm(d)
-    img = 100.0 * np.exp((SKY.directions @ d - 1.0) / 0.004) + 0.5
-    return DwellImage(
-        n, "Cs-137", 80.0 * n, 80.0 * n + 60.0, pose, 900 + 50 * n, 700,
-        img.reshape(SKY.shape).astype(np.float32),
-    )  # fmt: skip
+    return sharp_dwell(n, SOURCE)
 
 
 class Listener:
     def __init__(self, node) -> None:
         self.voxels: list[PointCloud2] = []
+        self.estimates: list[PointCloud2] = []
         self.sources: list[PoseArray] = []
         self.markers: list[MarkerArray] = []
         q = latched_qos(1)
         node.create_subscription(PointCloud2, "/radiation_map/voxels", self.voxels.append, q)
+        node.create_subscription(PointCloud2, "/radiation_map/estimates", self.estimates.append, q)
         node.create_subscription(PoseArray, "/radiation_map/sources", self.sources.append, q)
         node.create_subscription(MarkerArray, "/radiation_map/markers", self.markers.append, q)
 
@@ -69,6 +63,21 @@ def _mapper(snapshot, *extra: str) -> ConsoleProcess:
 
 def _poses(msg: PoseArray) -> np.ndarray:
     return np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses])
+
+
+def assert_views_agree_with_the_table(node, estimates: PointCloud2, poses: PoseArray, markers):
+    """The PoseArray and the markers are the table's views: same sources, same order, and the
+    removed per-source arrays are published by nobody."""
+    table = estimates_from_message(estimates)
+    assert estimates.header.frame_id == poses.header.frame_id == "map"
+    assert estimates.header.stamp == poses.header.stamp
+    np.testing.assert_array_equal(_poses(poses).reshape(-1, 3), [e.position for e in table])
+    spheres = [m for m in markers.markers if m.ns == "sources"]
+    assert [m.scale.x for m in spheres] == pytest.approx([2 * e.spread_m for e in table])
+    for gone in REMOVED_TOPICS:
+        assert node.count_publishers(gone) == 0, gone
+    assert node.count_publishers("/radiation_map/estimates") >= 1
+    return table
 
 
 def test_sigkill_and_restart_republish_the_same_map_and_sources(ros_node, tmp_path):
@@ -116,6 +125,14 @@ def test_sigkill_and_restart_republish_the_same_map_and_sources(ros_node, tmp_pa
         assert listen.markers and any(
             m.text.startswith("Cs-137") for m in listen.markers[-1].markers
         )
+        assert spin_until(
+            ros_node, lambda: listen.estimates[-1].header == listen.sources[-1].header, 10
+        )
+        table = assert_views_agree_with_the_table(
+            ros_node, listen.estimates[-1], listen.sources[-1], listen.markers[-1]
+        )
+        assert table[0].isotope == "Cs-137" and 0 < table[0].confidence <= 1
+        assert np.isnan(table[0].activity_uci)  # occupancy does not estimate it
     finally:
         second.stop()
     del keep
@@ -145,6 +162,7 @@ def test_save_and_reset_services(ros_node, tmp_path):
         assert fut.result().success
         assert spin_until(ros_node, lambda: len(listen.voxels) > n, timeout=10)
         assert listen.voxels[-1].width == 0 and not listen.sources[-1].poses
+        assert spin_until(ros_node, lambda: listen.estimates[-1].width == 0, timeout=10)
     finally:
         mapper.stop()
     from gamma_loc.mapping.occupancy.persistence import load_snapshot

@@ -32,28 +32,12 @@ def isotope_colour(isotope: str) -> tuple[float, float, float]:
     return colorsys.hsv_to_rgb(hue, 0.7, 0.9)
 
 
-def merged_probability(rmap: RadiationMap) -> np.ndarray | None:
-    grids = list(rmap)
-    if not grids:
-        return None
-    return grids[0].prob if len(grids) == 1 else np.maximum.reduce([g.prob for g in grids])
-
-
-def voxel_points(rmap: RadiationMap, threshold: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centres (n, 3) and merged m_p (n,) of voxels with m_p >= threshold."""
-    merged = merged_probability(rmap)
-    if merged is None:
-        return np.zeros((0, 3)), np.zeros(0, np.float32)
-    idx = np.argwhere(merged >= np.float32(threshold))
-    return next(iter(rmap)).centres(idx), merged[tuple(idx.T)]
-
-
 def write_ply(rmap: RadiationMap, path: str | Path, threshold: float = 0.5) -> int:
     """Voxels with m_p >= threshold as coloured points (viridis by m_p); returns the count."""
     import open3d as o3d
     from matplotlib import colormaps
 
-    pts, values = voxel_points(rmap, threshold)
+    pts, values = rmap.voxels(threshold)
     cloud = o3d.geometry.PointCloud()
     cloud.points = o3d.utility.Vector3dVector(pts.astype(np.float64))
     colours = colormaps["viridis"](np.clip(values, 0.0, 1.0))[:, :3] if len(values) else pts
@@ -82,7 +66,7 @@ def write_png(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    merged = merged_probability(rmap)
+    merged = rmap.merged_probability()
     lo, hi = rmap.bounds[0], rmap.bounds[0] + np.asarray(rmap.shape) * rmap.voxel
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), constrained_layout=True)
     views = [("top view", 0, 1, 2, "x (m)", "y (m)"), ("side view", 0, 2, 1, "x (m)", "z (m)")]

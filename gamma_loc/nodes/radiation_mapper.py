@@ -1,32 +1,44 @@
-"""``radiation_mapper``: per-dwell Algorithm 1 map updates, source estimates, crash-safe snapshots.
+"""``radiation_mapper``: the mapping stage as a node; ``mode`` picks the core (gamma_loc.mapping).
 
-Subscribes the imager's dwell output (``/gamma_camera/image`` + ``/gamma_camera/dwell``, paired
-by ``msg_adapters.dwell.DwellAssembler``), updates one occupancy map per isotope, and publishes
-(all latched: reliable, transient local, depth 1) the voxels above ``publish_threshold``, the
-source estimates and RViz markers. After every applied dwell the whole map is written atomically
-to ``snapshot_path``; on start the node reloads it and republishes, so a crash loses nothing
-already measured. ``~/reset`` and ``~/save`` (std_srvs/Trigger) clear or save the map.
+``occupancy`` (the paper) takes the imager's dwells (image + record, paired by ``DwellAssembler``),
+``mlem3d`` the events and the odometry (joint 3D MLEM + point-source fits, docs/beyond.md). The
+core runs in a ``gamma_loc.mapping.runner.MapperRunner`` (worker thread, snapshot after each
+update (mlem3d: suffix ``.mlem3d.npz``), reload on start, final save on shutdown). Published, all
+latched: the source table ``/radiation_map/estimates``, the voxels, and the table's RViz views
+(PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``). ``~/reset``, ``~/save``.
 """
 
 from __future__ import annotations
 
-import contextlib
-import time
-from pathlib import Path
+import threading
 
-import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import Image, PointCloud2
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
-from gamma_loc.mapping.export import isotope_colour
+from gamma_loc.mapping.factory import MODES, make_mapper
 from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
-from gamma_loc.mapping.occupancy.persistence import (
-    SnapshotError,
-    load_snapshot,
-    save_snapshot,
+from gamma_loc.mapping.protocol import SourceSelection
+from gamma_loc.mapping.runner import MapperRunner
+from gamma_loc.nodes.common import (
+    ParamSpec,
+    TopicSpec,
+    declare_parameters,
+    energy_windows_error,
+    latched_qos,
+    reliable_qos,
+    run_node,
 )
-from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
-from gamma_loc.mapping.occupancy.sources import SourceEstimate
-from gamma_loc.nodes import mapper_mlem3d
-from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, latched_qos, run_node
+from msg_adapters.dwell import DwellAssembler
+from msg_adapters.estimates import estimates_message, markers_message, poses_message
+from msg_adapters.events import pointcloud2_to_hits
+from msg_adapters.pointcloud import array_to_pointcloud2
+from msg_adapters.stamps import to_sec
+from msg_adapters.transforms import odometry_to_matrix
 
 NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
@@ -40,412 +52,239 @@ def _check_bounds(value) -> str | None:
     return None
 
 
-PARAMETERS = [
-    ParamSpec(
-        "bounds",
-        [0.0, 0.0, 0.0, 15.0, 15.0, 15.0],
-        "map box in the map frame [xmin, ymin, zmin, xmax, ymax, zmax], m",
-        range=(-1e4, 1e4),
-        read_only=True,
-        length=6,
-        check=_check_bounds,
-    ),
-    ParamSpec("voxel_size", 0.10, "voxel edge, m", range=(0.01, 2.0), read_only=True),
-    ParamSpec(
-        "occupancy_threshold",
-        0.5,
-        "Algorithm 1: p >= this is a positive (counts-weighted) measurement",
-        range=(0.001, 1.0),
-        read_only=True,
-    ),
-    ParamSpec(
-        "alpha_mode",
-        "moving_average",
-        "Algorithm 1 weights: 'moving_average' (running mean) or 'listing' (printed bounds)",
-        choices=ALPHA_MODES,
-        read_only=True,
-    ),
-    ParamSpec(
-        "source_threshold",
-        0.5,
-        "sources: components of m_p >= this (where most dwells agree)",
-        range=(0.001, 1.0),
-    ),
-    ParamSpec(
-        "source_relative_threshold",
-        0.7,
-        "sources: the core of a component is m_p >= this x the component's peak",
-        range=(0.0, 1.0),
-    ),
-    ParamSpec("min_source_voxels", 1, "smallest component reported as a source", range=(1, 1e6)),
-    ParamSpec("max_sources", 10, "most source estimates published per isotope", range=(1, 1000)),
-    ParamSpec("publish_threshold", 0.5, "publish voxels with m_p >= this", range=(0.0, 1.0)),
-    ParamSpec(
-        "max_published_voxels",
-        500_000,
-        "cap on the voxel cloud; the most probable voxels are kept",
-        range=(1, 1e8),
-    ),
-    ParamSpec("map_frame", "map", "frame of the published map", read_only=True),
-    ParamSpec(
-        "snapshot_path",
-        DEFAULT_SNAPSHOT,
-        "map snapshot written after each dwell and reloaded on start ('' disables)",
-        read_only=True,
-    ),
-    ParamSpec("restore", True, "reload the snapshot on start", read_only=True),
-    ParamSpec("image_topic", "/gamma_camera/image", "dwell sky images", read_only=True),
-    ParamSpec("dwell_topic", "/gamma_camera/dwell", "dwell records", read_only=True),
-]
+def _ro(name: str, default, description: str, allowed=None, **kw) -> ParamSpec:
+    """A read-only parameter (``allowed``: the numeric range)."""
+    return ParamSpec(name, default, description, allowed, read_only=True, **kw)
 
+
+_BOX = "map box in the map frame [xmin, ymin, zmin, xmax, ymax, zmax], m"
+PARAMETERS = [
+    _ro("bounds", [0.0, 0.0, 0.0, 15.0, 15.0, 15.0], _BOX, (-1e4, 1e4), length=6,
+        check=_check_bounds),
+    _ro("voxel_size", 0.10, "voxel edge, m", (0.01, 2.0)),
+    _ro("occupancy_threshold", 0.5,
+        "Algorithm 1: p >= this is a positive (counts-weighted) measurement", (0.001, 1.0)),
+    _ro("alpha_mode", "moving_average",
+        "Algorithm 1 weights: 'moving_average' (running mean) or 'listing' (printed bounds)",
+        choices=ALPHA_MODES),
+    ParamSpec("source_threshold", 0.5,
+              "sources: components of m_p >= this (where most dwells agree)", (0.001, 1.0)),
+    ParamSpec("source_relative_threshold", 0.7,
+              "sources: the core of a component is m_p >= this x the component's peak",
+              (0.0, 1.0)),
+    ParamSpec("min_source_voxels", 1, "smallest component reported as a source", (1, 1e6)),
+    ParamSpec("max_sources", 10, "most source estimates published per isotope", (1, 1000)),
+    ParamSpec("publish_threshold", 0.5, "publish voxels with m_p >= this", (0.0, 1.0)),
+    ParamSpec("max_published_voxels", 500_000,
+              "cap on the voxel cloud; the most probable voxels are kept", (1, 1e8)),
+    _ro("map_frame", "map", "frame of the published map"),
+    _ro("snapshot_path", DEFAULT_SNAPSHOT,
+        "map snapshot written after each dwell and reloaded on start ('' disables)"),
+    _ro("restore", True, "reload the snapshot on start"),
+    _ro("image_topic", "/gamma_camera/image", "dwell sky images"),
+    _ro("dwell_topic", "/gamma_camera/dwell", "dwell records"),
+    _ro("mode", "occupancy",
+        "'occupancy' (the paper: Algorithm 1 on the imager's dwell images) or 'mlem3d' (joint 3D "
+        "list-mode MLEM of all events + point-source fits with covariances; docs/beyond.md)",
+        choices=MODES),
+    _ro("mlem3d_isotopes", ["Cs-137"], "mlem3d: isotopes reconstructed (energy windows)",
+        check=lambda v: energy_windows_error(v, "needs at least one isotope name")),
+    _ro("mlem3d_camera_mount", [0.0] * 6,
+        "mlem3d: base_link -> gamma_camera [x, y, z (m), roll, pitch, yaw (rad)]",
+        (-100.0, 100.0), length=6),
+    _ro("mlem3d_events_topic", "/gamma_camera/events", "mlem3d: list-mode events in"),
+    _ro("mlem3d_odom_topic", "/odom", "mlem3d: robot odometry in"),
+    _ro("mlem3d_coarse_voxel", 0.5, "mlem3d: coarse voxel edge, m", (0.05, 5.0)),
+    _ro("mlem3d_levels", 3, "mlem3d: refinements (each halves the voxel)", (0, 6)),
+    _ro("mlem3d_iterations", 20, "mlem3d: MLEM iterations on the coarse grid", (1, 1000)),
+    _ro("mlem3d_fine_iterations", 15, "mlem3d: MLEM iterations per refinement", (1, 1000)),
+    _ro("mlem3d_max_events", 20000, "mlem3d: most events in the 3D MLEM (the fit: all)",
+        (100, 1e7)),
+    _ro("mlem3d_update_period", 10.0, "mlem3d: seconds between reconstructions", (0.5, 3600.0)),
+    _ro("fit_max_sources", 6, "mlem3d: most point sources fitted per isotope", (1, 50)),
+    _ro("fit_criterion", "bic", "mlem3d: number of sources by 'bic' or 'aic'",
+        choices=("bic", "aic")),
+]  # fmt: skip
+
+_LATCHED_1 = "reliable, transient local, depth 1"
+_LATCHED_16 = "reliable, transient local, depth 16"
 TOPICS = [
-    TopicSpec(
-        "/gamma_camera/image",
-        "sensor_msgs/msg/Image",
-        "sub",
-        "dwell sky images (32FC1)",
-        "reliable, transient local, depth 16",
-    ),
-    TopicSpec(
-        "/gamma_camera/dwell",
-        "diagnostic_msgs/msg/DiagnosticArray",
-        "sub",
-        "dwell records paired with the images",
-        "reliable, transient local, depth 16",
-    ),
-    TopicSpec(
-        "/radiation_map/voxels",
-        "sensor_msgs/msg/PointCloud2",
-        "pub",
-        "voxels with m_p >= publish_threshold: x y z intensity FLOAT32, frame map",
-        "reliable, transient local, depth 1",
-    ),
-    TopicSpec(
-        "/radiation_map/estimates",
-        "sensor_msgs/msg/PointCloud2",
-        "pub",
-        "the source table: one point per source (msg_adapters.estimates), most confident first",
-        "reliable, transient local, depth 1",
-    ),
-    TopicSpec(
-        "/radiation_map/sources",
-        "geometry_msgs/msg/PoseArray",
-        "pub",
-        "source estimates, most confident first",
-        "reliable, transient local, depth 1",
-    ),
-    TopicSpec(
-        "/radiation_map/markers",
-        "visualization_msgs/msg/MarkerArray",
-        "pub",
-        "source spheres (2 x spread) and labels",
-        "reliable, transient local, depth 1",
-    ),
+    TopicSpec("/gamma_camera/image", "sensor_msgs/msg/Image", "sub",
+              "dwell sky images (32FC1)", _LATCHED_16),
+    TopicSpec("/gamma_camera/dwell", "diagnostic_msgs/msg/DiagnosticArray", "sub",
+              "dwell records paired with the images", _LATCHED_16),
+    TopicSpec("/radiation_map/voxels", "sensor_msgs/msg/PointCloud2", "pub",
+              "voxels with m_p >= publish_threshold: x y z intensity FLOAT32, frame map",
+              _LATCHED_1),
+    TopicSpec("/radiation_map/estimates", "sensor_msgs/msg/PointCloud2", "pub",
+              "the source table: one point per source (msg_adapters.estimates), most confident "
+              "first", _LATCHED_1),
+    TopicSpec("/radiation_map/sources", "geometry_msgs/msg/PoseArray", "pub",
+              "source positions for RViz, derived from the table (its order)", _LATCHED_1),
+    TopicSpec("/radiation_map/markers", "visualization_msgs/msg/MarkerArray", "pub",
+              "source spheres (2 x spread) and labels, derived from the table", _LATCHED_1),
     TopicSpec("~/reset", "std_srvs/srv/Trigger", "srv", "forget every dwell"),
     TopicSpec("~/save", "std_srvs/srv/Trigger", "srv", "write the snapshot now"),
-]
-
-# mode: mlem3d (joint 3D list-mode MLEM + point-source fits), see gamma_loc.nodes.mapper_mlem3d
-PARAMETERS += [mapper_mlem3d.MODE_PARAMETER, *mapper_mlem3d.PARAMETERS]
-TOPICS += mapper_mlem3d.TOPICS
-
-VOXEL_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4")])
+    TopicSpec("/gamma_camera/events", "sensor_msgs/msg/PointCloud2", "sub",
+              "mode mlem3d: list-mode events", "reliable, depth 100"),
+    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mode mlem3d: robot pose in map",
+              "default, depth 50"),
+]  # fmt: skip
 
 
-def map_voxels(rmap: RadiationMap, threshold: float, cap: int) -> np.ndarray:
-    """(x, y, z, intensity) float32 of voxels whose max-over-isotopes m_p >= threshold."""
-    grids = list(rmap)
-    if not grids:
-        return np.zeros(0, VOXEL_DTYPE)
-    merged = grids[0].prob if len(grids) == 1 else np.maximum.reduce([g.prob for g in grids])
-    idx = np.argwhere(merged >= np.float32(threshold))
-    values = merged[tuple(idx.T)]
-    if len(values) > cap:
-        keep = np.argpartition(values, len(values) - cap)[-cap:]
-        idx, values = idx[keep], values[keep]
-    centres = grids[0].centres(idx)
-    out = np.zeros(len(values), VOXEL_DTYPE)
-    out["x"], out["y"], out["z"] = centres.T
-    out["intensity"] = values
-    return out
-
-
-def voxels_message(points: np.ndarray, frame: str, stamp):
-    from msg_adapters.pointcloud import array_to_pointcloud2
-
-    return array_to_pointcloud2(points, frame_id=frame, stamp=stamp)
-
-
-def sources_message(sources: list[SourceEstimate], frame: str, stamp):
-    from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
-    from std_msgs.msg import Header
-
-    msg = PoseArray(header=Header(frame_id=frame, stamp=stamp))
-    for s in sources:
-        x, y, z = (float(v) for v in s.position)
-        msg.poses.append(
-            Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+class RadiationMapper(Node):
+    def __init__(self, **node_options) -> None:
+        super().__init__(NODE_NAME, **node_options)
+        self.p = declare_parameters(self, PARAMETERS)
+        self.core = make_mapper(self.p["mode"], self.p)
+        self.runner = MapperRunner(
+            self.core, str(self.p["snapshot_path"]), self.get_logger(), self.publish,
+            extra={"node": self.get_fully_qualified_name()},
+        )  # fmt: skip
+        if self.p["restore"]:
+            self.runner.restore()
+        self.bad_messages = 0
+        self._publish_lock = threading.Lock()
+        latched = latched_qos(1)
+        self.pub_voxels = self.create_publisher(PointCloud2, "/radiation_map/voxels", latched)
+        self.pub_estimates = self.create_publisher(
+            PointCloud2, "/radiation_map/estimates", latched
         )
-    return msg
-
-
-def markers_message(sources: list[SourceEstimate], frame: str, stamp, voxel: float):
-    from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
-    from std_msgs.msg import ColorRGBA, Header
-    from visualization_msgs.msg import Marker, MarkerArray
-
-    out = MarkerArray(markers=[Marker(action=Marker.DELETEALL, ns="", id=0)])
-    out.markers[0].header = Header(frame_id=frame, stamp=stamp)
-    for n, s in enumerate(sources):
-        r, g, b = isotope_colour(s.isotope)
-        x, y, z = (float(v) for v in s.position)
-        size = float(2.0 * s.spread_m)  # exact: fim_planner reads the spread back from it
-        pose = Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(w=1.0))
-        sphere = Marker(
-            header=Header(frame_id=frame, stamp=stamp),
-            ns="sources",
-            id=n,
-            type=Marker.SPHERE,
-            action=Marker.ADD,
-            pose=pose,
-            scale=Vector3(x=size, y=size, z=size),
-            color=ColorRGBA(r=float(r), g=float(g), b=float(b), a=0.6),
+        self.pub_sources = self.create_publisher(PoseArray, "/radiation_map/sources", latched)
+        self.pub_markers = self.create_publisher(MarkerArray, "/radiation_map/markers", latched)
+        self._subscribe_inputs()
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/save", self._on_save)
+        self.add_on_set_parameters_callback(self._republish_later)
+        self._republish_timer = None
+        self.publish()
+        self.runner.start()
+        self.get_logger().info(
+            f"ready: {self.core.describe()}, snapshot {self.runner.snapshot or 'off'}"
         )
-        label_pose = Pose(
-            position=Point(x=x, y=y, z=z + size / 2 + 0.15), orientation=Quaternion(w=1.0)
-        )
-        label = Marker(
-            header=Header(frame_id=frame, stamp=stamp),
-            ns="labels",
-            id=n,
-            type=Marker.TEXT_VIEW_FACING,
-            action=Marker.ADD,
-            pose=label_pose,
-            scale=Vector3(x=0.0, y=0.0, z=0.15),
-            color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0),
-            text=f"{s.isotope} p={s.confidence:.2f} +/-{s.spread_m:.2f} m",
-        )
-        out.markers += [sphere, label]
-    return out
 
-
-def remove_stale_temporaries(snapshot: Path) -> int:
-    """Delete temporaries a killed writer left beside the snapshot (the snapshot is intact)."""
-    n = 0
-    for tmp in snapshot.parent.glob(f".{snapshot.name}.*.tmp"):
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-            n += 1
-    return n
-
-
-def make_node():
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseArray
-    from rclpy.node import Node
-    from sensor_msgs.msg import Image, PointCloud2
-    from std_srvs.srv import Trigger
-    from visualization_msgs.msg import MarkerArray
-
-    from msg_adapters.dwell import DwellAssembler
-    from msg_adapters.estimates import estimates_message
-
-    class RadiationMapper(Node):
-        def __init__(self) -> None:
-            super().__init__(NODE_NAME)
-            self.p = declare_parameters(self, PARAMETERS)
-            self.mlem3d = None
-            if self.p["mode"] == "mlem3d":  # events + odometry in; gamma_loc.nodes.mapper_mlem3d
-                self.mlem3d = mapper_mlem3d.Mlem3dMode(self, self.p)
-                return
-            b = np.asarray(self.p["bounds"], dtype=np.float64).reshape(2, 3)
-            self.rmap_args = {
-                "bounds": b,
-                "voxel": float(self.p["voxel_size"]),
-                "occupancy_threshold": float(self.p["occupancy_threshold"]),
-                "alpha_mode": str(self.p["alpha_mode"]),
-            }
-            self.rmap = RadiationMap(**self.rmap_args)
-            path = str(self.p["snapshot_path"])
-            self.snapshot = Path(path).expanduser() if path else None
-            if self.snapshot is not None and self.p["restore"]:
-                self._restore()
+    def _subscribe_inputs(self) -> None:
+        if self.core.inputs == "dwells":
             self.assembler = DwellAssembler()
-            latched = latched_qos(1)
-            self.pub_voxels = self.create_publisher(PointCloud2, "/radiation_map/voxels", latched)
-            self.pub_sources = self.create_publisher(PoseArray, "/radiation_map/sources", latched)
-            self.pub_markers = self.create_publisher(
-                MarkerArray, "/radiation_map/markers", latched
-            )
-            self.pub_estimates = self.create_publisher(
-                PointCloud2, "/radiation_map/estimates", latched
-            )
             inbound = latched_qos(16)
             self.create_subscription(Image, self.p["image_topic"], self._on_image, inbound)
             self.create_subscription(
                 DiagnosticArray, self.p["dwell_topic"], self._on_record, inbound
             )
-            self.create_service(Trigger, "~/reset", self._on_reset)
-            self.create_service(Trigger, "~/save", self._on_save)
-            self.add_on_set_parameters_callback(self._republish_later)
-            self._republish_timer = None
-            self.publish()
-            self.get_logger().info(
-                f"ready: grid {self.rmap.shape} at {self.rmap.voxel:g} m, "
-                f"{self.rmap.dwell_count} dwell(s) restored, snapshot {self.snapshot or 'off'}"
-            )
+        else:
+            events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
+            self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
+            self.create_subscription(Odometry, odom, self._on_odom, 50)
+        if self.core.update_period_s:
+            self.create_timer(self.core.update_period_s, self.runner.tick)
 
-        # ---- persistence ----------------------------------------------------------------------
-        def _restore(self) -> None:
-            remove_stale_temporaries(self.snapshot)
-            try:
-                restored, _ = load_snapshot(self.snapshot)
-            except FileNotFoundError:
-                return
-            except SnapshotError as err:
-                self.get_logger().error(f"ignoring snapshot: {err}")
-                return
-            same = (
-                restored.shape == self.rmap.shape
-                and np.allclose(restored.bounds, self.rmap.bounds)
-                and restored.occupancy_threshold == self.rmap.occupancy_threshold
-                and restored.alpha_mode == self.rmap.alpha_mode
-            )
-            if not same:
-                self.get_logger().warning(
-                    f"snapshot {self.snapshot} was made with another grid or Algorithm 1 "
-                    "setting; starting an empty map (the file is replaced at the next dwell)"
-                )
-                return
-            self.rmap = restored
+    # ---- inputs ------------------------------------------------------------------------------
+    def _on_image(self, msg) -> None:
+        self._add_dwells(self.assembler.add_image(msg))
 
-        def _save(self) -> float:
-            if self.snapshot is None:
-                return 0.0
-            t0 = time.perf_counter()
-            save_snapshot(
-                self.rmap, self.snapshot, extra={"node": self.get_fully_qualified_name()}
-            )
-            return time.perf_counter() - t0
+    def _on_record(self, msg) -> None:
+        self._add_dwells(self.assembler.add_record(msg))
 
-        # ---- dwell input ----------------------------------------------------------------------
-        def _on_image(self, msg) -> None:
-            self._apply(self.assembler.add_image(msg))
+    def _add_dwells(self, dwells) -> None:
+        for dwell in dwells:
+            self.core.add_dwell(dwell)
+        if dwells:
+            self.runner.wake()
 
-        def _on_record(self, msg) -> None:
-            self._apply(self.assembler.add_record(msg))
+    def _on_events(self, msg) -> None:
+        try:
+            hits = pointcloud2_to_hits(msg)
+        except (ValueError, TypeError) as err:
+            self._bad_message("events", err)
+            return
+        self.core.add_events(hits)
 
-        def _apply(self, dwells) -> None:
-            if not dwells:
-                return
-            applied = False
-            for dwell in dwells:
-                t0 = time.perf_counter()
-                try:
-                    rep = self.rmap.update(dwell)
-                except ValueError as err:
-                    self.get_logger().error(f"dwell {dwell.dwell_id} {dwell.isotope}: {err}")
-                    continue
-                if not rep.applied:
-                    self.get_logger().info(
-                        f"dwell {rep.dwell_id} {rep.isotope} already in the map; ignored"
-                    )
-                    continue
-                applied = True
-                self.get_logger().info(
-                    f"dwell {rep.dwell_id} {rep.isotope} applied: counts {rep.counts}, "
-                    f"{rep.duration:.1f} s, alpha_c {rep.alpha_c:.3f}, alpha_t {rep.alpha_t:.3f}, "
-                    f"{rep.positive_voxels} positive voxels, "
-                    f"{(time.perf_counter() - t0) * 1e3:.1f} ms"
-                )
-            if applied:
-                try:
-                    dt = self._save()
-                except OSError as err:
-                    self.get_logger().error(f"snapshot {self.snapshot} not written: {err}")
-                    dt = float("nan")
-                self.publish()
-                self.get_logger().info(
-                    f"map saved ({dt * 1e3:.1f} ms) and published: {self.rmap.dwell_count} dwells"
-                )
+    def _on_odom(self, msg) -> None:
+        try:
+            pose = odometry_to_matrix(msg)
+        except ValueError as err:
+            self._bad_message("odometry", err)
+            return
+        t = to_sec(msg.header.stamp)
+        self.core.add_pose(t if t > 0 else self.get_clock().now().nanoseconds * 1e-9, pose)
 
-        # ---- output ---------------------------------------------------------------------------
-        def current_sources(self) -> list[SourceEstimate]:
-            per_isotope = int(self.get_parameter("max_sources").value)
-            return self.rmap.sources(
-                threshold=float(self.get_parameter("source_threshold").value),
-                relative=float(self.get_parameter("source_relative_threshold").value),
-                min_voxels=int(self.get_parameter("min_source_voxels").value),
-                max_per_isotope=per_isotope,
-            )
+    def _bad_message(self, what: str, err: Exception) -> None:
+        self.bad_messages += 1
+        self.get_logger().warning(
+            f"malformed {what} message ignored ({self.bad_messages} so far): {err}",
+            throttle_duration_sec=10.0,
+        )
 
-        def publish(self) -> None:
+    # ---- output ------------------------------------------------------------------------------
+    def selection(self) -> SourceSelection:
+        return SourceSelection(
+            threshold=float(self.get_parameter("source_threshold").value),
+            relative=float(self.get_parameter("source_relative_threshold").value),
+            min_voxels=int(self.get_parameter("min_source_voxels").value),
+            max_sources=int(self.get_parameter("max_sources").value),
+        )
+
+    def publish(self) -> None:
+        """The table, the voxels, and the table's RViz views, all with one stamp."""
+        frame = self.p["map_frame"]
+        table = self.core.estimates(self.selection())
+        points = self.core.voxel_points(
+            float(self.get_parameter("publish_threshold").value),
+            int(self.get_parameter("max_published_voxels").value),
+        )
+        with self._publish_lock:
             stamp = self.get_clock().now().to_msg()
-            frame = self.p["map_frame"]
-            points = map_voxels(
-                self.rmap,
-                float(self.get_parameter("publish_threshold").value),
-                int(self.get_parameter("max_published_voxels").value),
-            )
-            sources = self.current_sources()
-            self.pub_voxels.publish(voxels_message(points, frame, stamp))
-            self.pub_estimates.publish(estimates_message(sources, frame, stamp))
-            self.pub_sources.publish(sources_message(sources, frame, stamp))
-            self.pub_markers.publish(markers_message(sources, frame, stamp, self.rmap.voxel))
+            self.pub_voxels.publish(array_to_pointcloud2(points, frame_id=frame, stamp=stamp))
+            self.pub_estimates.publish(estimates_message(table, frame, stamp))
+            self.pub_sources.publish(poses_message(table, frame, stamp))
+            self.pub_markers.publish(markers_message(table, frame, stamp))
 
-        def _republish_later(self, params):
-            from rcl_interfaces.msg import SetParametersResult
+    def _republish_later(self, params):
+        from rcl_interfaces.msg import SetParametersResult
 
-            # Thresholds changed at run time: republish once the new values are in place.
-            if self._republish_timer is None:
-                self._republish_timer = self.create_timer(0.05, self._republish_once)
-            return SetParametersResult(successful=True)
+        # Thresholds changed at run time: republish once the new values are in place.
+        if self._republish_timer is None:
+            self._republish_timer = self.create_timer(0.05, self._republish_once)
+        return SetParametersResult(successful=True)
 
-        def _republish_once(self) -> None:
-            if self._republish_timer is not None:
-                self._republish_timer.cancel()
-                self.destroy_timer(self._republish_timer)
-                self._republish_timer = None
-            self.publish()
+    def _republish_once(self) -> None:
+        if self._republish_timer is not None:
+            self._republish_timer.cancel()
+            self.destroy_timer(self._republish_timer)
+            self._republish_timer = None
+        self.publish()
 
-        # ---- services -------------------------------------------------------------------------
-        def _on_reset(self, request, response):
-            self.rmap = RadiationMap(**self.rmap_args)
-            try:
-                self._save()
-            except OSError as err:
-                response.success = False
-                response.message = f"map cleared, but snapshot {self.snapshot} not written: {err}"
-                self.publish()
-                return response
-            self.publish()
-            response.success = True
-            response.message = "map cleared"
-            self.get_logger().info("map reset")
+    # ---- services ----------------------------------------------------------------------------
+    def _on_reset(self, request, response):
+        error = self.runner.reset()
+        response.success = error is None
+        response.message = "map cleared" if error is None else f"map cleared, but {error}"
+        self.get_logger().info("map reset")
+        return response
+
+    def _on_save(self, request, response):
+        path = self.runner.snapshot
+        if path is None:
+            response.success = False
+            response.message = "snapshot_path is empty: saving is disabled"
             return response
-
-        def _on_save(self, request, response):
-            if self.snapshot is None:
-                response.success = False
-                response.message = "snapshot_path is empty: saving is disabled"
-                return response
-            try:
-                dt = self._save()
-            except OSError as err:
-                response.success = False
-                response.message = f"{self.snapshot}: {err}"
-                return response
-            response.success = True
-            response.message = (
-                f"saved {self.snapshot} ({self.rmap.dwell_count} dwells, {dt * 1e3:.0f} ms)"
-            )
+        try:
+            dt = self.runner.save()
+        except OSError as err:
+            response.success, response.message = False, f"{path}: {err}"
             return response
+        response.success = True
+        response.message = f"saved {path} ({self.core.summary()}, {dt * 1e3:.0f} ms)"
+        return response
 
-    return RadiationMapper()
+    def close(self) -> None:
+        """Shutdown (run_node calls it on Ctrl-C, SIGINT, SIGTERM): the worker ends after its
+        update in progress, and what no snapshot holds yet is written."""
+        self.get_logger().info(f"closed: {self.runner.close()}")
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(make_node, args)
+    return run_node(RadiationMapper, args)
 
 
 if __name__ == "__main__":

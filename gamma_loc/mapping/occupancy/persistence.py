@@ -1,9 +1,9 @@
 """Atomic map snapshots: one ``.npz`` with every isotope's probabilities and Algorithm 1 state.
 
-The file is written to a temporary name in the same directory, flushed to disk, then renamed over
-the old snapshot with ``os.replace`` (atomic on POSIX), so a crash at any moment leaves either the
-previous or the new snapshot, never a torn one. The same format is ``gamma-loc map``'s
-``map.npz``, so an offline map can seed the live mapper.
+The file is written through :func:`gamma_loc.atomic_write.atomic_file` (temporary, fsync, rename,
+fsync of the directory), so a crash at any moment leaves either the previous or the new snapshot,
+never a torn one. The same format is ``gamma-loc map``'s ``map.npz``, so an offline map can seed
+the live mapper.
 
 Layout: ``meta`` (a JSON string: format version, grid, per-isotope state, ``extra``) and
 ``prob_<n>`` (float32 nx x ny x nz) for the n-th isotope listed in ``meta``.
@@ -11,30 +11,27 @@ Layout: ``meta`` (a JSON string: format version, grid, per-isotope state, ``extr
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from gamma_loc.atomic_write import atomic_file
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+from gamma_loc.mapping.protocol import SnapshotError
+
+__all__ = ["FORMAT", "VERSION", "SnapshotError", "load_snapshot", "read_meta", "save_snapshot"]
 
 FORMAT = "gamma_loc.radiation_map"
 VERSION = 1
 
 
-class SnapshotError(Exception):
-    """A snapshot file that cannot be read back; the message names the file."""
-
-
 def save_snapshot(rmap: RadiationMap, path: str | os.PathLike, extra: dict | None = None) -> Path:
     """Write ``rmap`` atomically to ``path`` (parent directories are created)."""
     target = Path(path).expanduser()
-    target.parent.mkdir(parents=True, exist_ok=True)
     grids = list(rmap)
     meta = {
         "format": FORMAT,
@@ -47,34 +44,10 @@ def save_snapshot(rmap: RadiationMap, path: str | os.PathLike, extra: dict | Non
         "extra": extra or {},
     }
     arrays = {f"prob_{n}": g.prob for n, g in enumerate(grids)}
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            # Uncompressed: a 3.4 M-voxel isotope is 13.5 MB and writes in a few ms.
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(target.parent)
+    with atomic_file(target) as fh:
+        # Uncompressed: a 3.4 M-voxel isotope is 13.5 MB and writes in a few ms.
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
     return target
-
-
-def _fsync_dir(directory: Path) -> None:
-    # The rename itself is durable only once the directory entry reaches the disk.
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def read_meta(path: str | os.PathLike) -> dict:

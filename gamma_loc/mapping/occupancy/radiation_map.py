@@ -10,6 +10,7 @@ from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
 from gamma_loc.mapping.occupancy.grid import UpdateReport, VoxelGrid, grid_geometry
 from gamma_loc.mapping.occupancy.sources import SourceEstimate, extract_sources
+from gamma_loc.mapping.protocol import strongest
 
 
 class RadiationMap:
@@ -78,6 +79,23 @@ class RadiationMap:
     def dwell_count(self) -> int:
         """Distinct dwells seen over all isotopes (a dwell imaged for 3 isotopes counts once)."""
         return len({k for g in self.maps.values() for k in g.dwell_keys})
+
+    def merged_probability(self) -> np.ndarray | None:
+        """m_p of every voxel, max over isotopes (None while no isotope has a map)."""
+        grids = list(self.maps.values())
+        if not grids:
+            return None
+        return grids[0].prob if len(grids) == 1 else np.maximum.reduce([g.prob for g in grids])
+
+    def voxels(self, threshold: float, cap: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (n, 3) and merged m_p (n,) of voxels with m_p >= threshold (the ``cap`` most
+        probable if more)."""
+        merged = self.merged_probability()
+        if merged is None:
+            return np.zeros((0, 3)), np.zeros(0, np.float32)
+        flat = strongest(merged, threshold, merged.size if cap is None else cap)
+        idx = np.stack(np.unravel_index(flat, merged.shape), axis=1)
+        return next(iter(self)).centres(idx), merged.ravel()[flat]
 
     def camera_positions(self) -> np.ndarray:
         """Camera positions (n, 3) of the distinct dwells, in the order first seen."""

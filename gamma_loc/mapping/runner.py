@@ -1,0 +1,152 @@
+"""A mapper core at work: its snapshot file and one thread that runs its updates (no ROS).
+
+:class:`MapperRunner` is what the ``radiation_mapper`` node drives (and what a test drives without
+ROS): inputs go straight to the core; :meth:`MapperRunner.wake` asks for an update, and requests
+made while one runs lead to one more run after it, not one each, so nothing queues without bound.
+After an update that changed the map the runner writes the snapshot and calls ``publish``.
+:meth:`MapperRunner.close` lets the running update finish, ends the thread and writes what no
+snapshot holds yet.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+from gamma_loc.mapping.protocol import MapperCore, SnapshotError, SnapshotMismatchError
+
+
+class Log(Protocol):  # rclpy's node logger and logging.Logger both fit
+    def info(self, msg: str) -> object: ...
+
+    def warning(self, msg: str) -> object: ...
+
+    def error(self, msg: str) -> object: ...
+
+
+class MapperRunner:
+    def __init__(
+        self,
+        core: MapperCore,
+        snapshot: str | Path | None,
+        log: Log,
+        publish: Callable[[], None] = lambda: None,
+        extra: dict | None = None,
+    ) -> None:
+        self.core = core
+        self.snapshot = core.snapshot_file(snapshot) if snapshot else None
+        self.log = log
+        self.publish = publish
+        self.extra = extra or {}
+        self._wake = threading.Event()
+        self._stopping = False
+        self.busy = False
+        self._thread = threading.Thread(target=self._run, name="mapper-update", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    # --- snapshots ---
+
+    def restore(self) -> bool:
+        """Reload the snapshot; a missing, unreadable or mismatched one is logged, not raised."""
+        if self.snapshot is None:
+            return False
+        try:
+            return self.core.load(self.snapshot)
+        except SnapshotMismatchError as err:
+            self.log.warning(str(err))
+        except SnapshotError as err:
+            self.log.error(f"ignoring snapshot: {err}")
+        return False
+
+    def save(self) -> float:
+        """Write the snapshot now; the seconds it took (0 when disabled). Raises OSError."""
+        if self.snapshot is None:
+            return 0.0
+        t0 = time.perf_counter()
+        self.core.save(self.snapshot, extra=self.extra)
+        return time.perf_counter() - t0
+
+    def reset(self) -> str | None:
+        """Forget everything and save the empty map; the error, if the save failed."""
+        self.core.reset()
+        try:
+            self.save()
+        except OSError as err:
+            return f"snapshot {self.snapshot} not written: {err}"
+        finally:
+            self.publish()
+        return None
+
+    # --- updates (worker thread) ---
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def tick(self) -> None:
+        """The periodic trigger (cores with ``update_period_s``): update if there is new input
+        and no update is running."""
+        if self.core.dirty and not self.busy:
+            self._wake.set()
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._stopping:
+                return
+            self.busy = True
+            try:
+                self.update_once()
+            finally:
+                self.busy = False
+
+    def update_once(self) -> None:
+        try:
+            report = self.core.update()
+        except Exception as err:  # a bad update must not end the mapper
+            self.log.error(f"update failed: {type(err).__name__}: {err}")
+            return
+        for line in report.notes:
+            self.log.info(line)
+        for line in report.errors:
+            self.log.error(line)
+        if not report.changed:
+            return
+        try:
+            dt = self.save()
+        except OSError as err:
+            self.log.error(f"snapshot {self.snapshot} not written: {err}")
+            dt = float("nan")
+        try:
+            self.publish()
+        except Exception as err:  # e.g. shutting down: the publishers' context is gone
+            self.log.error(f"map saved ({dt * 1e3:.1f} ms), not published: {err}")
+            return
+        self.log.info(f"map saved ({dt * 1e3:.1f} ms) and published: {report.summary}")
+
+    # --- shutdown ---
+
+    def close(self, timeout: float = 60.0) -> str:
+        """End the worker after its update in progress, save what is not saved yet, close the
+        core; returns what happened, in one line."""
+        self._stopping = True
+        self._wake.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        stopped = not self._thread.is_alive()
+        saved = "none needed"
+        if self.snapshot is not None and self.core.unsaved:
+            try:
+                saved = f"{self.snapshot} ({self.save() * 1e3:.0f} ms)"
+            except OSError as err:
+                saved = f"{self.snapshot} not written: {err}"
+        self.core.close()
+        return f"worker {'stopped' if stopped else 'still running'}, final snapshot {saved}"
