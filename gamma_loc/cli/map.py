@@ -192,9 +192,10 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from gamma_loc.mapping.export import write_ply, write_png
+    from gamma_loc.mapping.factory import make_mapper
+    from gamma_loc.mapping.occupancy.core import OccupancySettings
     from gamma_loc.mapping.occupancy.offline import auto_bounds, map_dwells
-    from gamma_loc.mapping.occupancy.persistence import save_snapshot
-    from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+    from gamma_loc.mapping.protocol import SourceSelection
 
     named = _named_isotopes(args.isotopes)
     dwells, trajectory, stats = _read_bag(args)
@@ -207,15 +208,19 @@ def run(args: argparse.Namespace) -> int:
         lo, hi = np.array(args.bounds[:3]), np.array(args.bounds[3:])
     else:
         lo, hi = auto_bounds(positions, args.margin, args.voxel)
+    selection = SourceSelection(threshold=args.source_threshold, relative=args.source_relative)
+    settings = OccupancySettings(
+        bounds=(*map(float, lo), *map(float, hi)),
+        voxel=args.voxel,
+        occupancy_threshold=args.occupancy_threshold,
+        alpha_mode=args.alpha_mode,
+        sources=selection,
+    )
     try:
-        rmap = RadiationMap(
-            np.stack([lo, hi]),
-            args.voxel,
-            occupancy_threshold=args.occupancy_threshold,
-            alpha_mode=args.alpha_mode,
-        )
+        core = make_mapper("occupancy", settings)
     except ValueError as err:
         raise CliError(f"map grid: {err}") from err
+    rmap = core.rmap
     print(
         f"{bag}: {len(dwells)} dwell(s), isotopes {', '.join(isotopes) or 'none'}, "
         f"grid {rmap.shape} at {rmap.voxel:g} m",
@@ -223,13 +228,12 @@ def run(args: argparse.Namespace) -> int:
     )
     with tqdm(total=len(dwells) * len(isotopes), desc="imaging", unit="image",
               file=sys.stderr, disable=None) as bar:  # fmt: skip
-        summaries = map_dwells(rmap, dwells, isotopes, on_image=bar.update)
-    sources = rmap.sources(threshold=args.source_threshold, relative=args.source_relative)
+        summaries = map_dwells(core, dwells, isotopes, on_image=bar.update)
+    sources = core.estimates()
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        npz = save_snapshot(
-            rmap,
+        npz = core.save(
             out / "map.npz",
             extra={"bag": str(bag), "dwells": [s.as_dict() for s in summaries]},
         )

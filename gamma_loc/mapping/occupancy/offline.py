@@ -1,4 +1,5 @@
-"""Offline passive mapping (no ROS): dwells of list-mode hits -> per-isotope images -> the map.
+"""Offline passive mapping (no ROS): dwells of list-mode hits -> per-isotope images -> the
+occupancy core (:class:`gamma_loc.mapping.occupancy.core.OccupancyMapper`).
 
 ``gamma-loc map BAG`` reads the bag and finds the dwells (``gamma_loc.imaging.dwells``); this
 module does the rest, so that evaluation campaigns can map without a bag.
@@ -17,7 +18,7 @@ from gamma_loc.imaging.pipeline import image_dwell, to_dwell_image
 from gamma_loc.imaging.selection import window_for_isotope
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import event_energies
-from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+from gamma_loc.mapping.occupancy.core import OccupancyMapper
 
 
 @dataclass
@@ -97,13 +98,14 @@ class DwellSummary:
 
 
 def map_dwells(
-    rmap: RadiationMap,
+    core: OccupancyMapper,
     dwells: Iterable[Dwell],
     isotopes: Sequence[str],
     config: ImagingConfig | None = None,
     on_image: Callable[[], None] | None = None,
 ) -> list[DwellSummary]:
-    """Image every dwell for every isotope and apply it to ``rmap``; one summary per dwell."""
+    """Image every dwell for every isotope and apply it to the occupancy core; one summary per
+    dwell (raises ValueError for a dwell the map refuses)."""
     config = (config or ImagingConfig()).validate()
     grid = SkyGrid.from_resolution(config.resolution_deg)
     out = []
@@ -112,11 +114,14 @@ def map_dwells(
         summary = DwellSummary(d.dwell_id, float(d.start), float(d.end), pos, d.reason)
         for iso in isotopes:
             result = image_dwell(d.hits, iso, grid, config)
-            rmap.update(to_dwell_image(result, d.dwell_id, d.start, d.end, d.camera_pose))
+            core.add_dwell(to_dwell_image(result, d.dwell_id, d.start, d.end, d.camera_pose))
             summary.counts[iso] = int(result.counts)
             summary.cones[iso] = int(result.cones)
             if on_image is not None:
                 on_image()
+        report = core.update()
+        if report.errors:
+            raise ValueError("; ".join(report.errors))
         out.append(summary)
     return out
 
