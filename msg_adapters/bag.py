@@ -30,6 +30,8 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from gamma_loc.atomic_write import atomic_move
+
 
 class BagError(ValueError):
     """A bag that cannot be opened or read; the message names the file."""
@@ -238,7 +240,7 @@ class BagWriter:
         self._writer = None
         if self._single:
             files = sorted(self._bagdir.glob("*.mcap"))
-            os.replace(files[0], self.path)
+            atomic_move(files[0], self.path)
             shutil.rmtree(self._scratch, ignore_errors=True)
 
     def __enter__(self) -> BagWriter:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gamma_loc.atomic_write import atomic_file
 from gamma_loc.errors import InputError
 from gamma_loc.listmode import HIT_DTYPE
 from gamma_loc.polaris.codec import DecoderConfig, DecoderStats, StreamDecoder, encode_hits
@@ -36,7 +37,8 @@ def _is_gzip_name(path: Path) -> bool:
 def write_recording(path: str | os.PathLike, hits_or_bytes: np.ndarray | bytes) -> int:
     """Write hits (HIT_DTYPE, encoded here) or raw stream bytes; returns the bytes written.
 
-    The file is written to a temporary name and renamed, so readers never see half a file.
+    Written with :func:`gamma_loc.atomic_write.atomic_file`: readers never see half a file, and
+    a crash leaves the old one.
     """
     path = Path(path)
     if isinstance(hits_or_bytes, np.ndarray):
@@ -50,16 +52,17 @@ def write_recording(path: str | os.PathLike, hits_or_bytes: np.ndarray | bytes) 
         data = bytes(hits_or_bytes)
     else:
         raise RecordingError(path, f"expected hits or bytes, got {type(hits_or_bytes).__name__}")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    if not path.parent.is_dir():  # the atomic writer would create it: a typo must not
+        raise RecordingError(path, f"cannot write: no such directory {str(path.parent)!r}")
     try:
-        if _is_gzip_name(path):
-            with gzip.open(tmp, "wb", compresslevel=6) as f:
+        with atomic_file(path, "wb") as f:
+            if _is_gzip_name(path):
+                # the name in the gzip header is the target's, not the temporary's
+                with gzip.GzipFile(path.name, "wb", compresslevel=6, fileobj=f) as z:
+                    z.write(data)
+            else:
                 f.write(data)
-        else:
-            tmp.write_bytes(data)
-        os.replace(tmp, path)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise RecordingError(path, f"cannot write: {err.strerror or err}") from err
     return len(data)
 

@@ -242,7 +242,10 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def parse_scenario(data: Any, path: str | Path = "<scenario>") -> Scenario:
-    """Validate an already-parsed scenario mapping (see the module docstring for the form)."""
+    """Validate an already-parsed scenario mapping (see the module docstring for the form).
+
+    The sections are checked in file order (bounds first: positions are checked against them),
+    so the first problem reported is the same whatever else is wrong."""
     c = _Checker(path)
     if data is None:
         raise c.fail("file", "empty scenario")
@@ -250,72 +253,115 @@ def parse_scenario(data: Any, path: str | Path = "<scenario>") -> Scenario:
     for required in ("bounds", "sources"):
         if required not in data:
             raise c.fail(required, "missing (required)")
+    bounds = _bounds(c, data["bounds"])
+    date = c.date(data["date"], "date") if data.get("date") is not None else None
+    sources, names = _sources(c, data["sources"], bounds, date)
+    obstacles = _obstacles(c, data.get("obstacles") or [], bounds)
+    background = 0.0
+    if data.get("background_cps") is not None:
+        background = c.number(data["background_cps"], "background_cps", lo=0.0)
+    spectrum = _spectrum(c, data.get("background_spectrum"))
+    robot = _robot(c, data["robot"], bounds) if data.get("robot") is not None else None
+    mount = np.zeros(6)
+    if data.get("camera_mount") is not None:
+        m = c.vector(data["camera_mount"], "camera_mount", (3, 6))
+        mount[: m.size] = m
+    extra = _extra(c, data)
+    name = data.get("name")
+    if name is not None and not isinstance(name, str):
+        raise c.fail("name", f"expected a string, got {_kind(name)}")
+    return Scenario(
+        name=name or Path(str(path)).stem,
+        path=str(path),
+        bounds=bounds,
+        sources=sources,
+        obstacles=obstacles,
+        background_cps=background,
+        background_spectrum=spectrum,
+        robot=robot,
+        camera_mount=mount,
+        description=str(data.get("description") or ""),
+        source_names=names,
+        extra=extra,
+    )
 
-    bounds_raw = data["bounds"]
-    if not isinstance(bounds_raw, list | tuple) or len(bounds_raw) != 2:
+
+def _inside(p: np.ndarray, bounds: np.ndarray) -> bool:
+    return bool(np.all(p >= bounds[0]) and np.all(p <= bounds[1]))
+
+
+def _bounds(c: _Checker, raw: Any) -> np.ndarray:
+    if not isinstance(raw, list | tuple) or len(raw) != 2:
         raise c.fail("bounds", "expected [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
-    bounds = np.stack([c.vector(b, f"bounds[{i}]", 3) for i, b in enumerate(bounds_raw)])
+    bounds = np.stack([c.vector(b, f"bounds[{i}]", 3) for i, b in enumerate(raw)])
     for a, axis in enumerate("xyz"):
         if not bounds[0, a] < bounds[1, a]:
             raise c.fail("bounds", f"min {axis} ({bounds[0, a]:g}) must be < max {axis}")
+    return bounds
 
-    def inside(p: np.ndarray) -> bool:
-        return bool(np.all(p >= bounds[0]) and np.all(p <= bounds[1]))
 
-    date = c.date(data["date"], "date") if data.get("date") is not None else None
-
-    sources_raw = data["sources"]
-    if not isinstance(sources_raw, list):
-        raise c.fail("sources", f"expected a list of sources, got {_kind(sources_raw)}")
+def _sources(
+    c: _Checker, raw: Any, bounds: np.ndarray, date: _dt.date | None
+) -> tuple[list[PointSource], list[str]]:
+    if not isinstance(raw, list):
+        raise c.fail("sources", f"expected a list of sources, got {_kind(raw)}")
     sources: list[PointSource] = []
     names: list[str] = []
-    for i, s in enumerate(sources_raw):
-        key = f"sources[{i}]"
-        c.mapping(s, key, SOURCE_KEYS)
-        if "isotope" not in s:
-            raise c.fail(f"{key}.isotope", "missing (required)")
-        try:
-            isotope = get_isotope(s["isotope"])
-        except KeyError as err:
-            raise c.fail(f"{key}.isotope", err.args[0]) from None
-        given = [k for k in ACTIVITY_KEYS if k in s]
-        if len(given) != 1:
-            stray = [k for k in s if k.lower().startswith("activity")]
-            reason = (
-                f"give exactly one of {', '.join(ACTIVITY_KEYS)}"
-                if not stray or len(given) > 1
-                else f"unknown activity unit {stray[0]!r}; use one of {', '.join(ACTIVITY_KEYS)}"
-            )
-            raise c.fail(f"{key}.activity", reason)
-        akey = given[0]
-        value = c.number(s[akey], f"{key}.{akey}", lo=0.0, lo_open=True)
-        activity = to_becquerel(value, ACTIVITY_KEYS[akey])
-        if "position" not in s:
-            raise c.fail(f"{key}.position", "missing (required)")
-        position = c.vector(s["position"], f"{key}.position", 3)
-        if not inside(position):
-            raise c.fail(
-                f"{key}.position",
-                f"{position.tolist()} is outside bounds {bounds.tolist()}",
-            )
-        if s.get("reference_date") is not None:
-            ref = c.date(s["reference_date"], f"{key}.reference_date")
-            if date is None:
-                raise c.fail(f"{key}.reference_date", "needs a top-level 'date' to decay to")
-            activity = decay_corrected_activity(isotope, activity, ref, date)
-        if not (math.isfinite(activity) and activity > 0):  # e.g. 1e308 uCi overflows in Bq
-            when = " at 'date'" if s.get("reference_date") is not None else ""
-            reason = f"{value:g} {ACTIVITY_KEYS[akey]} is {activity:g} Bq{when}; out of range"
-            raise c.fail(f"{key}.{akey}", reason)
-        xrays = c.boolean(s["xrays"], f"{key}.xrays") if "xrays" in s else True
-        sources.append(PointSource(isotope, activity, position, include_xrays=xrays))
-        names.append(str(s.get("name", f"{isotope.name}#{i}")))
+    for i, s in enumerate(raw):
+        source = _source(c, s, f"sources[{i}]", bounds, date)
+        sources.append(source)
+        names.append(str(s.get("name", f"{source.isotope.name}#{i}")))
+    return sources, names
 
+
+def _source(
+    c: _Checker, s: Any, key: str, bounds: np.ndarray, date: _dt.date | None
+) -> PointSource:
+    c.mapping(s, key, SOURCE_KEYS)
+    if "isotope" not in s:
+        raise c.fail(f"{key}.isotope", "missing (required)")
+    try:
+        isotope = get_isotope(s["isotope"])
+    except KeyError as err:
+        raise c.fail(f"{key}.isotope", err.args[0]) from None
+    given = [k for k in ACTIVITY_KEYS if k in s]
+    if len(given) != 1:
+        stray = [k for k in s if k.lower().startswith("activity")]
+        reason = (
+            f"give exactly one of {', '.join(ACTIVITY_KEYS)}"
+            if not stray or len(given) > 1
+            else f"unknown activity unit {stray[0]!r}; use one of {', '.join(ACTIVITY_KEYS)}"
+        )
+        raise c.fail(f"{key}.activity", reason)
+    akey = given[0]
+    value = c.number(s[akey], f"{key}.{akey}", lo=0.0, lo_open=True)
+    activity = to_becquerel(value, ACTIVITY_KEYS[akey])
+    if "position" not in s:
+        raise c.fail(f"{key}.position", "missing (required)")
+    position = c.vector(s["position"], f"{key}.position", 3)
+    if not _inside(position, bounds):
+        raise c.fail(
+            f"{key}.position",
+            f"{position.tolist()} is outside bounds {bounds.tolist()}",
+        )
+    if s.get("reference_date") is not None:
+        ref = c.date(s["reference_date"], f"{key}.reference_date")
+        if date is None:
+            raise c.fail(f"{key}.reference_date", "needs a top-level 'date' to decay to")
+        activity = decay_corrected_activity(isotope, activity, ref, date)
+    if not (math.isfinite(activity) and activity > 0):  # e.g. 1e308 uCi overflows in Bq
+        when = " at 'date'" if s.get("reference_date") is not None else ""
+        reason = f"{value:g} {ACTIVITY_KEYS[akey]} is {activity:g} Bq{when}; out of range"
+        raise c.fail(f"{key}.{akey}", reason)
+    xrays = c.boolean(s["xrays"], f"{key}.xrays") if "xrays" in s else True
+    return PointSource(isotope, activity, position, include_xrays=xrays)
+
+
+def _obstacles(c: _Checker, raw: Any, bounds: np.ndarray) -> list[Box]:
+    if not isinstance(raw, list):
+        raise c.fail("obstacles", f"expected a list of boxes, got {_kind(raw)}")
     obstacles: list[Box] = []
-    obstacles_raw = data.get("obstacles") or []
-    if not isinstance(obstacles_raw, list):
-        raise c.fail("obstacles", f"expected a list of boxes, got {_kind(obstacles_raw)}")
-    for i, o in enumerate(obstacles_raw):
+    for i, o in enumerate(raw):
         key = f"obstacles[{i}]"
         c.mapping(o, key, OBSTACLE_KEYS)
         for required in ("min", "max", "material"):
@@ -335,29 +381,23 @@ def parse_scenario(data: Any, path: str | Path = "<scenario>") -> Scenario:
         except KeyError as err:
             raise c.fail(f"{key}.material", err.args[0]) from None
         obstacles.append(Box(lo, hi, material))
+    return obstacles
 
-    background = 0.0
-    if data.get("background_cps") is not None:
-        background = c.number(data["background_cps"], "background_cps", lo=0.0)
-    spectrum = _spectrum(c, data.get("background_spectrum"))
 
-    robot = None
-    if data.get("robot") is not None:
-        r = c.mapping(data["robot"], "robot", ROBOT_KEYS)
-        if "start" not in r:
-            raise c.fail("robot.start", "missing (required)")
-        start = c.vector(r["start"], "robot.start", 3)
-        if not inside(start):
-            raise c.fail("robot.start", f"{start.tolist()} is outside bounds {bounds.tolist()}")
-        speed = c.number(r.get("speed", 0.5), "robot.speed", lo=0.0, lo_open=True)
-        planar = c.boolean(r.get("planar", False), "robot.planar")
-        robot = RobotConfig(start, speed, planar)
+def _robot(c: _Checker, raw: Any, bounds: np.ndarray) -> RobotConfig:
+    r = c.mapping(raw, "robot", ROBOT_KEYS)
+    if "start" not in r:
+        raise c.fail("robot.start", "missing (required)")
+    start = c.vector(r["start"], "robot.start", 3)
+    if not _inside(start, bounds):
+        raise c.fail("robot.start", f"{start.tolist()} is outside bounds {bounds.tolist()}")
+    speed = c.number(r.get("speed", 0.5), "robot.speed", lo=0.0, lo_open=True)
+    planar = c.boolean(r.get("planar", False), "robot.planar")
+    return RobotConfig(start, speed, planar)
 
-    mount = np.zeros(6)
-    if data.get("camera_mount") is not None:
-        m = c.vector(data["camera_mount"], "camera_mount", (3, 6))
-        mount[: m.size] = m
 
+def _extra(c: _Checker, data: dict) -> dict:
+    """``extra`` plus the campaign blocks (``passive``, ``active``) kept in it unchecked."""
     extra = dict(data.get("extra") or {}) if isinstance(data.get("extra") or {}, dict) else None
     if extra is None:
         raise c.fail("extra", f"expected a mapping, got {_kind(data.get('extra'))}")
@@ -366,23 +406,7 @@ def parse_scenario(data: Any, path: str | Path = "<scenario>") -> Scenario:
             if not isinstance(data[block], dict):
                 raise c.fail(block, f"expected a mapping, got {_kind(data[block])}")
             extra[block] = data[block]
-    name = data.get("name")
-    if name is not None and not isinstance(name, str):
-        raise c.fail("name", f"expected a string, got {_kind(name)}")
-    return Scenario(
-        name=name or Path(str(path)).stem,
-        path=str(path),
-        bounds=bounds,
-        sources=sources,
-        obstacles=obstacles,
-        background_cps=background,
-        background_spectrum=spectrum,
-        robot=robot,
-        camera_mount=mount,
-        description=str(data.get("description") or ""),
-        source_names=names,
-        extra=extra,
-    )
+    return extra
 
 
 def _spectrum(c: _Checker, raw: Any) -> BackgroundSpectrum:
