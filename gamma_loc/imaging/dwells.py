@@ -173,6 +173,10 @@ class DwellTracker:
     def anchor_pose(self) -> np.ndarray | None:
         return None if self._anchor_pose is None else self._anchor_pose.copy()
 
+    def describe(self) -> str:
+        c = self.config
+        return f"dwell: settle {c.settle_time} s, {c.min_cones} cones or {c.max_dwell} s"
+
     # --- inputs ------------------------------------------------------------------------------
 
     def add_odometry(self, t: float, pose: np.ndarray) -> list[Dwell]:

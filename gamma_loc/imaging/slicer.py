@@ -95,6 +95,9 @@ class SliceTracker:
             return 0
         return int(imageable_flags(concat(self._pending), self.windows, self.imaging)[1].sum())
 
+    def describe(self) -> str:
+        return f"free-moving: slices of {self.config.slice_s} s, events posed per event"
+
     # --- inputs ------------------------------------------------------------------------------
 
     def add_odometry(self, t: float, pose: np.ndarray) -> list[Dwell]:

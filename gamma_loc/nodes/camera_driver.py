@@ -12,8 +12,21 @@ import time
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
 
-from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, reliable_qos, run_node
+from gamma_loc.nodes.common import (
+    ParameterRejected,
+    ParamSpec,
+    TopicSpec,
+    declare_parameters,
+    reliable_qos,
+    run_node,
+)
+from gamma_loc.polaris.timebase import TimeMapper
+from gamma_loc.polaris.transport import TransportStatus
+from msg_adapters.events import hits_to_pointcloud2
 
 TRANSPORTS = ("tcp", "udp", "serial", "file")
 
@@ -140,139 +153,145 @@ def build_transport(p: dict, clock):
     )
 
 
-def make_node():
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rclpy.node import Node
-    from sensor_msgs.msg import PointCloud2
+def link_health(st: TransportStatus) -> tuple[int, str]:
+    """(diagnostic level, message) of the camera link."""
+    if st.state == "finished":
+        return DiagnosticStatus.OK, "replay finished"
+    if st.state != "connected":
+        return (
+            DiagnosticStatus.ERROR,
+            f"{st.state} for {st.outage_s:.1f} s: {st.last_error or 'no camera yet'}",
+        )
+    if st.seconds_since_data is None or st.seconds_since_data > 5.0:
+        return DiagnosticStatus.WARN, "connected, no data"
+    if st.control.startswith("error"):
+        return DiagnosticStatus.WARN, f"streaming; control port {st.control}"
+    if st.dropped_hits:
+        return DiagnosticStatus.WARN, "streaming; queue overflowed"
+    return DiagnosticStatus.OK, "streaming"
 
-    from gamma_loc.nodes.common import ParameterRejected
-    from gamma_loc.polaris.timebase import TimeMapper
-    from msg_adapters.events import hits_to_pointcloud2
 
-    class CameraDriver(Node):
-        def __init__(self) -> None:
-            super().__init__("camera_driver")
-            self.p = declare_parameters(self, PARAMETERS)
-            if self.p["transport"] == "file":
-                path = Path(self.p["file"])
-                if not self.p["file"] or not path.is_file():
-                    raise ParameterRejected(
-                        f"camera_driver: invalid parameter file: {self.p['file']!r} is not a "
-                        "readable .plm/.plm.gz recording (needed with transport=file)"
-                    )
-            self.pub = self.create_publisher(
-                PointCloud2, "/gamma_camera/events", reliable_qos(100)
-            )
-            self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-            self.mapper = TimeMapper(self.p["resync_threshold"])
-            self.transport = build_transport(self.p, clock=self._ros_now)
-            self.published_msgs = 0
-            self.published_hits = 0
-            self._rate_ref = (time.monotonic(), 0, 0)
-            self._was_connected = False
-            self.transport.start()
-            self.create_timer(self.p["publish_period"], self._publish)
-            self.create_timer(self.p["diagnostics_period"], self._diagnostics)
-            self.get_logger().info(
-                f"reading {self.transport.endpoint}, publishing /gamma_camera/events "
-                f"every {self.p['publish_period']} s"
-            )
+def link_values(st: TransportStatus) -> dict[str, object]:
+    """The link's counters as diagnostic key/values (the node adds rates and its own)."""
+    since = "" if st.seconds_since_data is None else f"{st.seconds_since_data:.3f}"
+    return {
+        "state": st.state,
+        "endpoint": st.endpoint,
+        "generation": st.generation,
+        "connects": st.connects,
+        "disconnects": st.disconnects,
+        "connect_failures": st.connect_failures,
+        "outage_s": f"{st.outage_s:.3f}",
+        "last_error": st.last_error,
+        "control": st.control,
+        "seconds_since_data": since,
+        "bytes_received": st.bytes_received,
+    }
 
-        def _ros_now(self) -> float:
-            return self.get_clock().now().nanoseconds * 1e-9
 
-        # -- events ------------------------------------------------------------------------
-        def _publish(self) -> None:
-            batches = self.transport.drain()
-            if not batches:
-                return
-            parts = []
-            for b in batches:
-                offset = self.mapper.update(float(b.hits["t"].max()), b.received, b.generation)
-                hits = b.hits.copy()
-                hits["t"] += offset
-                parts.append(hits)
-            hits = np.concatenate(parts) if len(parts) > 1 else parts[0]
-            msg = hits_to_pointcloud2(hits, frame_id=self.p["frame_id"])
-            self.pub.publish(msg)
-            self.published_msgs += 1
-            self.published_hits += int(hits.size)
+class CameraDriver(Node):
+    """Drains the transport's queue into events clouds; reports the link on /diagnostics."""
 
-        # -- diagnostics -------------------------------------------------------------------
-        def _diagnostics(self) -> None:
-            st = self.transport.status()
-            now = time.monotonic()
-            t_ref, hits_ref, ev_ref = self._rate_ref
-            dt = max(1e-6, now - t_ref)
-            hits_rate = (st.decoder.hits - hits_ref) / dt
-            ev_rate = (st.decoder.events - ev_ref) / dt
-            self._rate_ref = (now, st.decoder.hits, st.decoder.events)
-            connected = st.state == "connected"
-            if connected and not self._was_connected:
-                self.get_logger().info(f"{st.endpoint}: connected (generation {st.generation})")
-            elif self._was_connected and not connected:
-                self.get_logger().warning(f"{st.endpoint}: {st.state}: {st.last_error}")
-            self._was_connected = connected
+    def __init__(self) -> None:
+        super().__init__("camera_driver")
+        self.p = declare_parameters(self, PARAMETERS)
+        if self.p["transport"] == "file":
+            path = Path(self.p["file"])
+            if not self.p["file"] or not path.is_file():
+                raise ParameterRejected(
+                    f"camera_driver: invalid parameter file: {self.p['file']!r} is not a "
+                    "readable .plm/.plm.gz recording (needed with transport=file)"
+                )
+        self.pub = self.create_publisher(PointCloud2, "/gamma_camera/events", reliable_qos(100))
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.mapper = TimeMapper(self.p["resync_threshold"])
+        self.transport = build_transport(self.p, clock=self._ros_now)
+        self.published_msgs = 0
+        self.published_hits = 0
+        self._rate_ref = (time.monotonic(), 0, 0)
+        self._was_connected = False
+        self.transport.start()
+        self.create_timer(self.p["publish_period"], self._publish)
+        self.create_timer(self.p["diagnostics_period"], self._diagnostics)
+        self.get_logger().info(
+            f"reading {self.transport.endpoint}, publishing /gamma_camera/events "
+            f"every {self.p['publish_period']} s"
+        )
 
-            level, message = DiagnosticStatus.OK, "streaming"
-            if st.state == "finished":
-                message = "replay finished"
-            elif not connected:
-                level = DiagnosticStatus.ERROR
-                message = f"{st.state} for {st.outage_s:.1f} s: {st.last_error or 'no camera yet'}"
-            elif st.seconds_since_data is None or st.seconds_since_data > 5.0:
-                level, message = DiagnosticStatus.WARN, "connected, no data"
-            elif st.control.startswith("error"):
-                level, message = DiagnosticStatus.WARN, f"streaming; control port {st.control}"
-            elif st.dropped_hits:
-                level, message = DiagnosticStatus.WARN, "streaming; queue overflowed"
+    def _ros_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
-            offset = self.mapper.offset
-            values = {
-                "state": st.state,
-                "endpoint": st.endpoint,
-                "generation": st.generation,
-                "connects": st.connects,
-                "disconnects": st.disconnects,
-                "connect_failures": st.connect_failures,
-                "outage_s": f"{st.outage_s:.3f}",
-                "last_error": st.last_error,
-                "control": st.control,
-                "seconds_since_data": ""
-                if st.seconds_since_data is None
-                else f"{st.seconds_since_data:.3f}",
-                "bytes_received": st.bytes_received,
-                "hits_per_s": f"{hits_rate:.1f}",
-                "events_per_s": f"{ev_rate:.1f}",
-                "queue_depth": st.queue_depth,
-                "queue_capacity": st.queue_capacity,
-                "dropped_hits": st.dropped_hits,
-                "duplicate_datagrams": st.duplicate_datagrams,
-                "published_messages": self.published_msgs,
-                "published_hits": self.published_hits,
-                "clock_offset_s": "" if offset is None else f"{offset:.6f}",
-                "clock_anchors": self.mapper.anchors,
-            }
-            values.update(st.decoder.as_dict())
-            status = DiagnosticStatus(
-                level=level,
-                name="gamma_camera: camera_driver",
-                message=message,
-                hardware_id=st.endpoint,
-                values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
-            )
-            arr = DiagnosticArray(status=[status])
-            arr.header.stamp = self.get_clock().now().to_msg()
-            self.diag_pub.publish(arr)
+    # -- events ----------------------------------------------------------------------------
+    def _publish(self) -> None:
+        batches = self.transport.drain()
+        if not batches:
+            return
+        parts = []
+        for b in batches:
+            offset = self.mapper.update(float(b.hits["t"].max()), b.received, b.generation)
+            hits = b.hits.copy()
+            hits["t"] += offset
+            parts.append(hits)
+        hits = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        msg = hits_to_pointcloud2(hits, frame_id=self.p["frame_id"])
+        self.pub.publish(msg)
+        self.published_msgs += 1
+        self.published_hits += int(hits.size)
 
-        def close(self) -> None:
-            self.transport.stop()
+    # -- diagnostics -----------------------------------------------------------------------
+    def _rates(self, st: TransportStatus) -> tuple[float, float]:
+        """Hits and events per second since the last call."""
+        now = time.monotonic()
+        t_ref, hits_ref, ev_ref = self._rate_ref
+        dt = max(1e-6, now - t_ref)
+        self._rate_ref = (now, st.decoder.hits, st.decoder.events)
+        return (st.decoder.hits - hits_ref) / dt, (st.decoder.events - ev_ref) / dt
 
-    return CameraDriver()
+    def _log_link_change(self, st: TransportStatus) -> None:
+        connected = st.state == "connected"
+        if connected and not self._was_connected:
+            self.get_logger().info(f"{st.endpoint}: connected (generation {st.generation})")
+        elif self._was_connected and not connected:
+            self.get_logger().warning(f"{st.endpoint}: {st.state}: {st.last_error}")
+        self._was_connected = connected
+
+    def _diagnostics(self) -> None:
+        st = self.transport.status()
+        hits_rate, ev_rate = self._rates(st)
+        self._log_link_change(st)
+        level, message = link_health(st)
+        offset = self.mapper.offset
+        values = link_values(st)
+        values.update(
+            hits_per_s=f"{hits_rate:.1f}",
+            events_per_s=f"{ev_rate:.1f}",
+            queue_depth=st.queue_depth,
+            queue_capacity=st.queue_capacity,
+            dropped_hits=st.dropped_hits,
+            duplicate_datagrams=st.duplicate_datagrams,
+            published_messages=self.published_msgs,
+            published_hits=self.published_hits,
+            clock_offset_s="" if offset is None else f"{offset:.6f}",
+            clock_anchors=self.mapper.anchors,
+        )
+        values.update(st.decoder.as_dict())
+        status = DiagnosticStatus(
+            level=level,
+            name="gamma_camera: camera_driver",
+            message=message,
+            hardware_id=st.endpoint,
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+        )
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def close(self) -> None:
+        self.transport.stop()
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(make_node, args)
+    return run_node(CameraDriver, args)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,22 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+# The QoS presets live with the message adapters (the tools use them too); nodes import them here.
+from msg_adapters.qos import latched_qos, reliable_qos
+
+__all__ = [
+    "ParamSpec",
+    "ParamValue",
+    "ParameterRejected",
+    "TopicSpec",
+    "declare_parameters",
+    "energy_windows_error",
+    "latched_qos",
+    "reliable_qos",
+    "run_node",
+    "type_name",
+]
+
 ParamValue = bool | int | float | str | list
 
 
@@ -134,41 +150,33 @@ def energy_windows_error(value, empty: str) -> str | None:
 
 def declare_parameters(node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
     """Declare ``specs`` on ``node``; returns the values. Exits with a reason on bad overrides."""
-    from rcl_interfaces.msg import (
-        FloatingPointRange,
-        IntegerRange,
-        ParameterDescriptor,
-        SetParametersResult,
-    )
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rcl_interfaces.msg import SetParametersResult
     from rclpy.parameter import Parameter
 
     by_name = {s.name: s for s in specs}
-    array_types = {
-        "double_array": Parameter.Type.DOUBLE_ARRAY,
-        "integer_array": Parameter.Type.INTEGER_ARRAY,
-        "string_array": Parameter.Type.STRING_ARRAY,
-        "bool_array": Parameter.Type.BOOL_ARRAY,
-    }
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
         for p in params:
             spec = by_name.get(p.name)
             if spec is None or p.type_ == Parameter.Type.NOT_SET:
-                continue  # NOT_SET: a typed declaration without a value (see below)
+                continue  # NOT_SET: a typed declaration without a value (see _declare)
             reason = spec.validate(p.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(on_set)
+    _explain_wrong_types(node, by_name)
+    return {spec.name: _declare(node, spec) for spec in specs}
 
-    # rclpy refuses a wrong-typed value before any on-set callback runs, with a reason that
-    # names neither the parameter nor its range. The parameter service sets values through
-    # this method, so that is where the reason is put right.
+
+def _explain_wrong_types(node, by_name: dict[str, ParamSpec]) -> None:
+    """rclpy refuses a wrong-typed value before any on-set callback runs, with a reason that
+    names neither the parameter nor its range. The parameter service sets values through
+    ``set_parameters_atomically``, so that is where the reason is put right."""
     plain_set_atomically = node.set_parameters_atomically
 
-    def set_parameters_atomically(parameter_list: list[Parameter]) -> SetParametersResult:
+    def set_parameters_atomically(parameter_list):
         result = plain_set_atomically(parameter_list)
         if not result.successful and result.reason.startswith("Wrong parameter type"):
             for p in parameter_list:
@@ -179,41 +187,52 @@ def declare_parameters(node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         return result
 
     node.set_parameters_atomically = set_parameters_atomically
-    values: dict[str, Any] = {}
-    for spec in specs:
-        desc = ParameterDescriptor(
-            description=f"{spec.description} (allowed: {spec.allowed()})",
-            read_only=spec.read_only,
-        )
-        if spec.range is not None and spec.type_name == "double":
-            desc.floating_point_range = [
-                FloatingPointRange(from_value=float(spec.range[0]), to_value=float(spec.range[1]))
-            ]
-        elif spec.range is not None and spec.type_name == "integer":
-            desc.integer_range = [
-                IntegerRange(from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1)
-            ]
-        default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
-        try:
-            if isinstance(default, list) and not default:
-                # rclpy types an empty-list default as BYTE_ARRAY, which then refuses every
-                # real value: declare the spec's array type, then set the empty default.
-                ptype = array_types[spec.type_name]
-                param = node.declare_parameter(spec.name, ptype, desc)
-                if param.type_ == Parameter.Type.NOT_SET:
-                    node.set_parameters([Parameter(spec.name, ptype, [])])
-                    param = node.get_parameter(spec.name)
-            else:
-                param = node.declare_parameter(spec.name, default, desc)
-        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
-            msg = f"{node.get_name()}: invalid parameter {spec.name} (allowed: {spec.allowed()}): "
-            raise ParameterRejected(msg + str(err).splitlines()[0]) from err
-        value = param.value
-        reason = spec.validate(value)
-        if reason:
-            raise ParameterRejected(f"{node.get_name()}: invalid parameter {reason}")
-        values[spec.name] = value
-    return values
+
+
+def _descriptor(spec: ParamSpec):
+    """The ParameterDescriptor of a spec: description with the allowed values, range, read-only."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    desc = ParameterDescriptor(
+        description=f"{spec.description} (allowed: {spec.allowed()})",
+        read_only=spec.read_only,
+    )
+    if spec.range is not None and spec.type_name == "double":
+        desc.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.range[0]), to_value=float(spec.range[1]))
+        ]
+    elif spec.range is not None and spec.type_name == "integer":
+        desc.integer_range = [
+            IntegerRange(from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1)
+        ]
+    return desc
+
+
+def _declare(node, spec: ParamSpec) -> Any:
+    """Declare one parameter; its value (override or default), checked against the spec."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.parameter import Parameter
+
+    desc = _descriptor(spec)
+    default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+    try:
+        if isinstance(default, list) and not default:
+            # rclpy types an empty-list default as BYTE_ARRAY, which then refuses every
+            # real value: declare the spec's array type, then set the empty default.
+            ptype = getattr(Parameter.Type, spec.type_name.upper())
+            param = node.declare_parameter(spec.name, ptype, desc)
+            if param.type_ == Parameter.Type.NOT_SET:
+                node.set_parameters([Parameter(spec.name, ptype, [])])
+                param = node.get_parameter(spec.name)
+        else:
+            param = node.declare_parameter(spec.name, default, desc)
+    except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+        msg = f"{node.get_name()}: invalid parameter {spec.name} (allowed: {spec.allowed()}): "
+        raise ParameterRejected(msg + str(err).splitlines()[0]) from err
+    reason = spec.validate(param.value)
+    if reason:
+        raise ParameterRejected(f"{node.get_name()}: invalid parameter {reason}")
+    return param.value
 
 
 def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int:
@@ -237,33 +256,18 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int
         return 2
     finally:
         if node is not None:
-            close = getattr(node, "close", None)
-            if callable(close):
-                close()
-            node.destroy_node()
+            _close(node)
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0
 
 
-def latched_qos(depth: int = 1):
-    """Reliable, transient local: late subscribers get the last message(s)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-
-
-def reliable_qos(depth: int = 100):
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+def _close(node) -> None:
+    """The node's own ``close()`` (worker threads, transports) if it has one, then
+    ``destroy_node()`` even if that failed."""
+    close = getattr(node, "close", None)
+    try:
+        if callable(close):
+            close()
+    finally:
+        node.destroy_node()

@@ -21,24 +21,34 @@ import queue
 import threading
 import time
 
-import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import Image, PointCloud2
 
 from gamma_loc.imaging.config import RANGES, SENSITIVITY_CHOICES, SEQUENCING_CHOICES
-from gamma_loc.imaging.dwells import DWELL_RANGES
+from gamma_loc.imaging.dwells import DWELL_RANGES, Dwell
+from gamma_loc.imaging.imager import dwell_report, imager_from_parameters
 from gamma_loc.imaging.slicer import SLICE_RANGES
+from gamma_loc.imaging.trackers import MOTION_CHOICES
 from gamma_loc.nodes.common import (
     ParamSpec,
     TopicSpec,
     declare_parameters,
     energy_windows_error,
+    latched_qos,
+    reliable_qos,
     run_node,
 )
+from msg_adapters.dwell import dwell_to_messages
+from msg_adapters.events import pointcloud2_to_hits
+from msg_adapters.stamps import to_sec
+from msg_adapters.transforms import odometry_to_matrix
 
 NODE_NAME = "mlem_imager"
 # Dwells kept latched: a mapper or planner restarted after a crash still gets every dwell made
 # while it was down (DESIGN.md s.4 asks for depth 1; depth-1 subscribers get the last one).
 LATCHED_DWELLS = 16
-MOTION_CHOICES = ("dwell", "free")
 
 
 def _check_windows(value) -> str | None:
@@ -151,219 +161,119 @@ TOPICS = [
 ]
 
 
-def build_core(p: dict):
-    """ImagerCore from the node's parameter values (separate so tests can call it)."""
-    from gamma_loc.geometry import pose_from_xyz_rpy
-    from gamma_loc.imaging.config import ImagingConfig
-    from gamma_loc.imaging.dwells import DwellConfig
-    from gamma_loc.imaging.imager import ImagerCore
-    from gamma_loc.imaging.slicer import SliceConfig
+class MlemImager(Node):
+    """ROS glue around :class:`gamma_loc.imaging.imager.ImagerCore`: callbacks feed it under a
+    lock, a worker thread images the dwells it completes and publishes them."""
 
-    imaging = ImagingConfig(
-        resolution_deg=float(p["resolution_deg"]),
-        iterations=int(p["iterations"]),
-        tolerance=float(p["tolerance"]),
-        window_fwhm=float(p["window_fwhm"]),
-        max_sigma_deg=float(p["max_sigma_deg"]),
-        kernel_cutoff_sigma=float(p["kernel_cutoff_sigma"]),
-        sequencing=str(p["sequencing"]),
-        sensitivity=str(p["sensitivity"]),
-        peak_min_separation_deg=float(p["peak_min_separation_deg"]),
-        peak_min_relative=float(p["peak_min_relative"]),
-    )
-    dwell = DwellConfig(
-        settle_time=float(p["settle_time"]),
-        max_dwell=float(p["max_dwell"]),
-        min_cones=int(p["min_cones"]),
-        position_tolerance=float(p["position_tolerance"]),
-        angle_tolerance_deg=float(p["angle_tolerance_deg"]),
-        min_duration=float(p["min_duration"]),
-    )
-    mount = pose_from_xyz_rpy(list(p["camera_mount"]))
-    slices = None
-    if p["motion"] == "free":
-        slices = SliceConfig(slice_s=float(p["slice_s"]), max_gap_s=float(p["max_gap_s"]))
-    return ImagerCore([str(w) for w in p["isotopes"]], imaging, dwell, mount, slices)
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.p = declare_parameters(self, PARAMETERS)
+        self.core = imager_from_parameters(self.p)
+        self.lock = threading.Lock()  # guards the tracker and counters between callbacks
+        n_iso = len(self.core.windows)
+        self.pub_image = self.create_publisher(
+            Image, self.p["image_topic"], latched_qos(LATCHED_DWELLS * max(1, n_iso))
+        )
+        self.pub_dwell = self.create_publisher(
+            DiagnosticArray, self.p["dwell_topic"], latched_qos(LATCHED_DWELLS)
+        )
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(
+            PointCloud2, self.p["events_topic"], self._on_events, reliable_qos(100)
+        )
+        if not self.p["assume_static"]:
+            self.create_subscription(Odometry, self.p["odom_topic"], self._on_odom, 50)
+        self.jobs: queue.Queue[Dwell | None] = queue.Queue()
+        self.busy = False
+        self.last_dwell: dict[str, str] = {}
+        self.last_error = ""
+        self.worker = threading.Thread(target=self._work, name="mlem", daemon=True)
+        self.worker.start()
+        self.create_timer(self.p["diagnostics_period"], self._diagnostics)
+        self.get_logger().info(self.core.describe())
 
-
-def make_node():
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
-    from sensor_msgs.msg import Image, PointCloud2
-
-    from gamma_loc.nodes.common import latched_qos, reliable_qos
-    from msg_adapters.dwell import dwell_to_messages
-    from msg_adapters.events import pointcloud2_to_hits
-    from msg_adapters.stamps import to_sec
-    from msg_adapters.transforms import odometry_to_matrix
-
-    class MlemImager(Node):
-        def __init__(self) -> None:
-            super().__init__(NODE_NAME)
-            self.p = declare_parameters(self, PARAMETERS)
-            self.core = build_core(self.p)
-            self.lock = threading.Lock()  # guards the tracker and counters between callbacks
-            n_iso = len(self.core.windows)
-            self.pub_image = self.create_publisher(
-                Image, self.p["image_topic"], latched_qos(LATCHED_DWELLS * max(1, n_iso))
-            )
-            self.pub_dwell = self.create_publisher(
-                DiagnosticArray, self.p["dwell_topic"], latched_qos(LATCHED_DWELLS)
-            )
-            self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-            self.create_subscription(
-                PointCloud2, self.p["events_topic"], self._on_events, reliable_qos(100)
-            )
-            if not self.p["assume_static"]:
-                self.create_subscription(Odometry, self.p["odom_topic"], self._on_odom, 50)
-            self.jobs: queue.Queue = queue.Queue()
-            self.busy = False
-            self.last_dwell: dict[str, str] = {}
-            self.last_error = ""
-            self.worker = threading.Thread(target=self._work, name="mlem", daemon=True)
-            self.worker.start()
-            self.create_timer(self.p["diagnostics_period"], self._diagnostics)
-            labels = ", ".join(w.label for w in self.core.windows)
-            how = (
-                f"dwell: settle {self.p['settle_time']} s, {self.p['min_cones']} cones or "
-                f"{self.p['max_dwell']} s"
-                if self.p["motion"] == "dwell"
-                else f"free-moving: slices of {self.p['slice_s']} s, events posed per event"
-            )
-            self.get_logger().info(
-                f"imaging {labels} on a {self.core.grid.rows}x{self.core.grid.cols} sky; {how}"
-                + (" (assume_static: no odometry)" if self.p["assume_static"] else "")
-            )
-
-        # -- inputs ------------------------------------------------------------------------
-        def _on_events(self, msg) -> None:
-            try:
-                hits = pointcloud2_to_hits(msg)
-            except (ValueError, TypeError) as err:
-                with self.lock:
-                    self.core.counters.malformed_messages += 1
-                self.last_error = f"malformed events cloud: {err}"
-                return
+    # -- inputs ----------------------------------------------------------------------------
+    def _on_events(self, msg: PointCloud2) -> None:
+        try:
+            hits = pointcloud2_to_hits(msg)
+        except (ValueError, TypeError) as err:
             with self.lock:
-                if self.p["assume_static"] and hits.size:
-                    t_max = float(np.nanmax(hits["t"])) if np.isfinite(hits["t"]).any() else None
-                    if t_max is not None:
-                        self._queue(self.core.add_odometry(t_max, np.eye(4)))
-                self._queue(self.core.add_events(hits))
+                self.core.counters.malformed_messages += 1
+            self.last_error = f"malformed events cloud: {err}"
+            return
+        with self.lock:
+            self._queue(self.core.add_events(hits))
 
-        def _on_odom(self, msg) -> None:
-            try:
-                pose = odometry_to_matrix(msg)
-            except ValueError:
-                with self.lock:
-                    self.core.counters.bad_odometry += 1
-                return
-            t = to_sec(msg.header.stamp)
-            if t <= 0:
-                t = self.get_clock().now().nanoseconds * 1e-9
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            pose = odometry_to_matrix(msg)
+        except ValueError:
             with self.lock:
-                self._queue(self.core.add_odometry(t, pose))
+                self.core.counters.bad_odometry += 1
+            return
+        t = to_sec(msg.header.stamp)
+        if t <= 0:
+            t = self.get_clock().now().nanoseconds * 1e-9
+        with self.lock:
+            self._queue(self.core.add_odometry(t, pose))
 
-        def _queue(self, dwells) -> None:
-            for d in dwells:
-                self.jobs.put(d)
+    def _queue(self, dwells: list[Dwell]) -> None:
+        for d in dwells:
+            self.jobs.put(d)
 
-        # -- imaging (worker thread) -------------------------------------------------------
-        def _work(self) -> None:
-            while True:
-                dwell = self.jobs.get()
-                if dwell is None:
-                    return
-                self.busy = True
-                t0 = time.perf_counter()
-                try:
-                    # the core's tracker is not touched here, so no lock: events keep flowing
-                    results = self.core.image(dwell)
-                    images, record = dwell_to_messages(
-                        [d for d, _ in results], self.p["camera_frame"], self.p["map_frame"]
-                    )
-                    for img in images:
-                        self.pub_image.publish(img)
-                    self.pub_dwell.publish(record)
-                except Exception as err:  # a bad dwell must not kill the node
-                    self.last_error = f"dwell {dwell.dwell_id}: {type(err).__name__}: {err}"
-                    self.get_logger().error(self.last_error)
-                    self.busy = False
-                    continue
-                dt = time.perf_counter() - t0
-                parts = []
-                for di, res in results:
-                    peak = res.peaks[0] if res.peaks else None
-                    where = (
-                        f"peak az {peak.azimuth_deg:.1f} el {peak.elevation_deg:.1f} deg"
-                        if peak
-                        else "no peak"
-                    )
-                    parts.append(f"{di.isotope}: {di.imaged_events} cones, {where}")
-                self.last_dwell = {
-                    "id": str(dwell.dwell_id),
-                    "reason": dwell.reason,
-                    "duration_s": f"{dwell.duration:.2f}",
-                    "images": "; ".join(parts),
-                    "imaging_s": f"{dt:.3f}",
-                }
-                self.get_logger().info(
-                    f"dwell {dwell.dwell_id} ({dwell.reason}, {dwell.duration:.1f} s): "
-                    + "; ".join(parts)
-                    + f" [{dt:.2f} s]"
-                )
+    # -- imaging (worker thread) -----------------------------------------------------------
+    def _work(self) -> None:
+        while (dwell := self.jobs.get()) is not None:
+            self.busy = True
+            try:
+                self._image(dwell)
+            except Exception as err:  # a bad dwell must not kill the node
+                self.last_error = f"dwell {dwell.dwell_id}: {type(err).__name__}: {err}"
+                self.get_logger().error(self.last_error)
+            finally:
                 self.busy = False
 
-        # -- diagnostics -------------------------------------------------------------------
-        def _diagnostics(self) -> None:
-            with self.lock:
-                counters = self.core.counters.as_dict()
-                tracker = self.core.tracker
-                state = tracker.state
-                unused = tracker.unused_events
-                discarded = tracker.discarded
-                so_far = tracker.imageable_so_far
-            garbage = counters.get("garbage_events", 0)
-            level = DiagnosticStatus.OK
-            message = state
-            if counters["malformed_messages"] or garbage:
-                level = DiagnosticStatus.WARN
-                message = (
-                    f"{state}; rejected {garbage} garbage events, "
-                    f"{counters['malformed_messages']} malformed clouds"
-                )
-            values = {f"{k}": str(v) for k, v in counters.items()}
-            values.update(
-                state=state,
-                unused_events=str(unused),
-                discarded_dwells=str(discarded),
-                imageable_in_current_dwell=str(so_far),
-                queued_dwells=str(self.jobs.qsize()),
-                imaging=str(self.busy),
-                last_error=self.last_error,
-            )
-            values.update({f"last_dwell.{k}": v for k, v in self.last_dwell.items()})
-            status = DiagnosticStatus(
-                level=level,
-                name=f"gamma_camera: {NODE_NAME}",
-                message=message,
-                hardware_id=NODE_NAME,
-                values=[KeyValue(key=k, value=v) for k, v in values.items()],
-            )
-            out = DiagnosticArray(status=[status])
-            out.header.stamp = self.get_clock().now().to_msg()
-            self.pub_diag.publish(out)
+    def _image(self, dwell: Dwell) -> None:
+        t0 = time.perf_counter()
+        # the core's tracker is not touched here, so no lock: events keep flowing
+        results = self.core.image(dwell)
+        images, record = dwell_to_messages(
+            [d for d, _ in results], self.p["camera_frame"], self.p["map_frame"]
+        )
+        for img in images:
+            self.pub_image.publish(img)
+        self.pub_dwell.publish(record)
+        self.last_dwell, line = dwell_report(dwell, results, time.perf_counter() - t0)
+        self.get_logger().info(line)
 
-        def close(self) -> None:
-            self.jobs.put(None)
-            self.worker.join(timeout=5.0)
+    # -- diagnostics -----------------------------------------------------------------------
+    def _diagnostics(self) -> None:
+        with self.lock:
+            healthy, message, values = self.core.status()
+        values.update(
+            queued_dwells=str(self.jobs.qsize()),
+            imaging=str(self.busy),
+            last_error=self.last_error,
+        )
+        values.update({f"last_dwell.{k}": v for k, v in self.last_dwell.items()})
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN,
+            name=f"gamma_camera: {NODE_NAME}",
+            message=message,
+            hardware_id=NODE_NAME,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        out = DiagnosticArray(status=[status])
+        out.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(out)
 
-    return MlemImager()
+    def close(self) -> None:
+        self.jobs.put(None)
+        self.worker.join(timeout=5.0)
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(make_node, args)
+    return run_node(MlemImager, args)
 
 
 if __name__ == "__main__":

@@ -11,9 +11,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
 
 from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, latched_qos, run_node
 from gamma_loc.sim.robot import StraightLineRobot
+from msg_adapters.transforms import matrix_to_odometry
 
 NODE_NAME = "sim_robot"
 
@@ -43,83 +47,74 @@ TOPICS = [
 ]
 
 
-def make_node():
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
+class SimRobot(Node):
+    """Steps :class:`StraightLineRobot` on the node clock and publishes its odometry."""
 
-    from msg_adapters.transforms import matrix_to_odometry
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.p = declare_parameters(self, PARAMETERS)
+        self.robot = StraightLineRobot(
+            np.asarray(self.p["start"], dtype=float),
+            speed=float(self.p["speed"]),
+            planar=bool(self.p["planar"]),
+            yaw=float(self.p["start_yaw"]),
+        )
+        self.pub = self.create_publisher(Odometry, self.p["odom_topic"], 50)
+        self.create_subscription(PoseStamped, self.p["goal_topic"], self._on_goal, latched_qos(1))
+        self.last_t: float | None = None
+        self.goals = 0
+        self.create_timer(1.0 / float(self.p["rate"]), self._step)
+        self.get_logger().info(
+            f"ready at {np.round(self.robot.position, 3).tolist()}, "
+            f"{self.robot.speed} m/s, {'planar' if self.robot.planar else '3D'}"
+        )
 
-    class SimRobot(Node):
-        def __init__(self) -> None:
-            super().__init__(NODE_NAME)
-            self.p = declare_parameters(self, PARAMETERS)
-            self.robot = StraightLineRobot(
-                np.asarray(self.p["start"], dtype=float),
-                speed=float(self.p["speed"]),
-                planar=bool(self.p["planar"]),
-                yaw=float(self.p["start_yaw"]),
+    def _on_goal(self, msg: PoseStamped) -> None:
+        frame = msg.header.frame_id
+        p = msg.pose.position
+        goal = np.array([p.x, p.y, p.z], dtype=float)
+        if frame not in ("", self.p["frame_id"]):
+            self.get_logger().warning(
+                f"goal in frame {frame!r} ignored (need {self.p['frame_id']})"
             )
-            self.pub = self.create_publisher(Odometry, self.p["odom_topic"], 50)
-            self.create_subscription(
-                PoseStamped, self.p["goal_topic"], self._on_goal, latched_qos(1)
-            )
-            self.last_t: float | None = None
-            self.goals = 0
-            self.create_timer(1.0 / float(self.p["rate"]), self._step)
-            self.get_logger().info(
-                f"ready at {np.round(self.robot.position, 3).tolist()}, "
-                f"{self.robot.speed} m/s, {'planar' if self.robot.planar else '3D'}"
-            )
+            return
+        if not np.isfinite(goal).all():
+            self.get_logger().warning("goal with non-finite coordinates ignored")
+            return
+        self.robot.set_goal(goal)
+        self.goals += 1
+        left = self.robot.remaining_m()
+        self.get_logger().info(
+            f"goal {self.goals}: {np.round(goal, 3).tolist()} "
+            f"({left:.2f} m, {left / self.robot.speed:.1f} s)"
+        )
 
-        def _on_goal(self, msg) -> None:
-            frame = msg.header.frame_id
-            p = msg.pose.position
-            goal = np.array([p.x, p.y, p.z], dtype=float)
-            if frame not in ("", self.p["frame_id"]):
-                self.get_logger().warning(
-                    f"goal in frame {frame!r} ignored (need {self.p['frame_id']})"
+    def _step(self) -> None:
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        if self.last_t is not None and t > self.last_t:
+            # Clamp: a paused or restarted clock must not teleport the robot.
+            arrived = self.robot.advance(min(t - self.last_t, 5.0))
+            if arrived:
+                self.get_logger().info(
+                    f"arrived at {np.round(self.robot.position, 3).tolist()} "
+                    f"(odometer {self.robot.odometer_m:.2f} m)"
                 )
-                return
-            if not np.isfinite(goal).all():
-                self.get_logger().warning("goal with non-finite coordinates ignored")
-                return
-            self.robot.set_goal(goal)
-            self.goals += 1
-            left = self.robot.remaining_m()
-            self.get_logger().info(
-                f"goal {self.goals}: {np.round(goal, 3).tolist()} "
-                f"({left:.2f} m, {left / self.robot.speed:.1f} s)"
-            )
-
-        def _step(self) -> None:
-            now = self.get_clock().now()
-            t = now.nanoseconds * 1e-9
-            if self.last_t is not None and t > self.last_t:
-                # Clamp: a paused or restarted clock must not teleport the robot.
-                arrived = self.robot.advance(min(t - self.last_t, 5.0))
-                if arrived:
-                    self.get_logger().info(
-                        f"arrived at {np.round(self.robot.position, 3).tolist()} "
-                        f"(odometer {self.robot.odometer_m:.2f} m)"
-                    )
-            self.last_t = t if self.last_t is None else max(self.last_t, t)
-            pose = self.robot.pose()
-            v_base = pose[:3, :3].T @ self.robot.velocity
-            msg = matrix_to_odometry(
-                pose,
-                frame_id=self.p["frame_id"],
-                child_frame_id=self.p["child_frame_id"],
-                stamp=now.to_msg(),
-                linear_velocity=v_base,
-            )
-            self.pub.publish(msg)
-
-    return SimRobot()
+        self.last_t = t if self.last_t is None else max(self.last_t, t)
+        pose = self.robot.pose()
+        v_base = pose[:3, :3].T @ self.robot.velocity
+        msg = matrix_to_odometry(
+            pose,
+            frame_id=self.p["frame_id"],
+            child_frame_id=self.p["child_frame_id"],
+            stamp=now.to_msg(),
+            linear_velocity=v_base,
+        )
+        self.pub.publish(msg)
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(make_node, args)
+    return run_node(SimRobot, args)
 
 
 if __name__ == "__main__":
