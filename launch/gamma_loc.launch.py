@@ -138,7 +138,7 @@ def _graph(context):
             parameters.append(str(scenario_file))
         if extra:
             parameters.append(extra)
-        parameters.append(node_graph.only_declared(node, overrides[node]))
+        parameters.append(overrides[node])
         actions.append(
             Node(
                 package=PACKAGE,

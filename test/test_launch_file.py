@@ -15,7 +15,7 @@ import importlib.util
 from pathlib import Path
 
 from gamma_loc.nodes.camera_driver import TRANSPORTS
-from gamma_loc.tooling import node_graph
+from gamma_loc.tooling import docs, node_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / "launch" / "gamma_loc.launch.py"
@@ -102,7 +102,7 @@ def test_static_syntax_arguments_nodes_and_parameters():
     assert executables == {"node", "rviz2"}  # the loop variable over the node tables, and rviz
 
     # camera_driver parameters it sets are declared; transports are the driver's
-    declared = node_graph.declared_parameters("camera_driver")
+    declared = docs.declared_parameters("camera_driver")
     for call in _calls(tree, "update"):
         for kw in call.keywords:
             assert kw.arg in declared, f"camera_driver has no parameter {kw.arg!r}"

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 import yaml
 
-from gamma_loc.tooling import node_graph
+from gamma_loc.tooling import docs, node_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -70,7 +70,7 @@ def check_params_file(path: Path) -> list[str]:
 
 
 def _check_value(where: str, node: str, name: str, value: Any, wildcard: bool) -> list[str]:
-    declared = node_graph.declared_parameters(node)
+    declared = docs.declared_parameters(node)
     assert declared is not None, f"gamma_loc.nodes.{node} is not built"
     got = ros_type(value)
     if name in BUILTIN:
@@ -96,7 +96,7 @@ def test_config_dir_has_parameter_files():
     # of several nodes for `gamma-loc up --params` (checked like any other file below)
     presets = {"gamma_loc", "multi_source"}
     for f in PARAM_FILES:
-        assert node_graph.declared_parameters(f.stem) is not None or f.stem in presets, f
+        assert docs.declared_parameters(f.stem) is not None or f.stem in presets, f
 
 
 @pytest.mark.parametrize("path", PARAM_FILES, ids=[p.name for p in PARAM_FILES])
@@ -127,7 +127,7 @@ def test_checker_catches_the_mistakes_ros_would_punish(tmp_path):
 
 def test_every_parameter_is_described_with_a_range_and_a_valid_default():
     for node in node_graph.NODES:
-        declared = node_graph.declared_parameters(node)
+        declared = docs.declared_parameters(node)
         assert declared, f"{node} declares no parameters"
         for spec in declared.values():
             assert spec.description.strip(), f"{node}.{spec.name}: no description"

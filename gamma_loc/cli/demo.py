@@ -203,12 +203,14 @@ def warm_caches(setup: DemoSetup) -> float:
 
 
 def _imager_value(setup: DemoSetup, name: str) -> float:
-    """An mlem_imager parameter as the demo sets it, else the node's declared default."""
-    from gamma_loc.tooling.node_graph import declared_parameters
+    """An mlem_imager parameter as the node will see it: the demo's value, else the one in its
+    shipped parameter file (``config/mlem_imager.yaml`` lists every parameter)."""
+    from gamma_loc.tooling.node_graph import shipped_parameters
 
-    if name in setup.node_params["mlem_imager"]:
-        return float(setup.node_params["mlem_imager"][name])
-    return float(declared_parameters("mlem_imager")[name].default)
+    values = {**shipped_parameters("mlem_imager"), **setup.node_params["mlem_imager"]}
+    if name not in values:
+        raise CliError(f"mlem_imager.{name}: not in config/mlem_imager.yaml", code=1)
+    return float(values[name])
 
 
 def _claim_domain_id() -> tuple[int, Any]:
@@ -256,9 +258,7 @@ def process_specs(setup: DemoSetup, out: Path, seed: int) -> list[Any]:
     )
     scenario_file = out / "scenario.yaml"
     scenario_file.write_text(yaml.safe_dump(setup.raw, sort_keys=False))
-    params_file = ng.write_params_file(
-        out / "params.yaml", {n: ng.only_declared(n, p) for n, p in params.items()}
-    )
+    params_file = ng.write_params_file(out / "params.yaml", params)
     camera = [
         ng.find_executable("gamma-loc"),
         *("sim-camera", "--scenario", str(scenario_file), "--use-sim-time"),
@@ -275,62 +275,134 @@ def process_specs(setup: DemoSetup, out: Path, seed: int) -> list[Any]:
 
 
 @dataclass
-class Monitor:
-    """What the demo watches on the graph."""
+class ClockGate:
+    """When simulated time holds: from a dwell record until the planner's next state message,
+    while that state says it is planning (waiting for the map, deciding), and while a dwell is
+    overdue (the imager's first dwell, say, can take seconds of JIT to image). A dwell ends by
+    ``max_dwell`` at the latest, so a stop with no record by then is overdue. No hold lasts
+    longer than GATE_TIMEOUT_S of wall time."""
 
+    dwell_limit_s: float  # settle_time + max_dwell (+ margin): the longest a dwell can take
+    since: float | None = None  # wall time of a dwell record the planner has not answered yet
+    states: int = 0  # planner state messages seen by then
+    overdue_since: float | None = None
+
+    def on_dwell_record(self, state_count: int) -> None:
+        self.since = time.monotonic()
+        self.states = state_count
+
+    def holds(self, now: float, mon: Monitor, sim_s: float) -> bool:
+        if self.since is not None and (
+            mon.state_count > self.states or now - self.since > GATE_TIMEOUT_S
+        ):
+            self.since = None
+        planning = mon.state.get("phase") == "planning"
+        overdue = (
+            mon.stand_since is not None
+            and mon.records_since_stand == 0
+            and sim_s >= mon.stand_since + self.dwell_limit_s
+        )
+        if not overdue:
+            self.overdue_since = None
+        elif self.overdue_since is None:
+            self.overdue_since = now
+        elif now - self.overdue_since > GATE_TIMEOUT_S:
+            overdue = False  # the imager is not answering; let time run
+        return self.since is not None or planning or overdue
+
+
+@dataclass
+class Monitor:
+    """What the demo watches on the graph: mission state, odometry, dwell records, goals and
+    the source table (``/radiation_map/estimates``)."""
+
+    gate: ClockGate
     state: dict[str, str] = field(default_factory=dict)
     state_count: int = 0
     odom: list[tuple[float, ...]] = field(default_factory=list)  # x y z qx qy qz qw
-    sources_msg: Any = None
-    markers_msg: Any = None
+    estimates: list[Any] = field(default_factory=list)  # SourceEstimate, most confident first
+    bad_estimates: int = 0  # source tables that could not be read
     dwell_records: int = 0
     goals: int = 0
     stand_since: float | None = None  # sim time the robot last came to a stop
     records_since_stand: int = 0
 
+    def subscribe(self, node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import PointCloud2
 
-def _state_of(msg) -> dict[str, str]:
-    from gamma_loc.nodes.fim_planner import STATE_STATUS_NAME
+        from msg_adapters.qos import latched_qos
 
-    for s in msg.status:
-        if s.name == STATE_STATUS_NAME:
-            return {kv.key: kv.value for kv in s.values}
-    return {}
+        latched = latched_qos(1)
+        node.create_subscription(DiagnosticArray, "/mission/state", self.on_state, latched)
+        node.create_subscription(Odometry, "/odom", self.on_odom, 50)
+        node.create_subscription(DiagnosticArray, "/gamma_camera/dwell", self.on_dwell, 16)
+        node.create_subscription(PoseStamped, "/goal_pose", self.on_goal, latched)
+        node.create_subscription(
+            PointCloud2, "/radiation_map/estimates", self.on_estimates, latched
+        )
+
+    def on_state(self, msg) -> None:
+        from msg_adapters.mission import state_from_message
+
+        st = state_from_message(msg)
+        if st:
+            self.state = st
+            self.state_count += 1
+
+    def on_odom(self, msg) -> None:
+        from msg_adapters.stamps import to_sec
+
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self.odom.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+        v = msg.twist.twist.linear
+        standing = abs(v.x) + abs(v.y) + abs(v.z) == 0.0
+        if not standing:
+            self.stand_since = None
+        elif self.stand_since is None:
+            self.stand_since = to_sec(msg.header.stamp)
+            self.records_since_stand = 0
+
+    def on_dwell(self, _msg) -> None:
+        self.dwell_records += 1
+        self.records_since_stand += 1
+        self.gate.on_dwell_record(self.state_count)
+
+    def on_goal(self, _msg) -> None:
+        self.goals += 1
+
+    def on_estimates(self, msg) -> None:
+        from msg_adapters.estimates import estimates_from_message
+        from msg_adapters.pointcloud import PointCloudError
+
+        try:
+            self.estimates = estimates_from_message(msg)
+        except PointCloudError:
+            self.bad_estimates += 1
 
 
-def _make_recorder(session, path: Path, stamp_ns):
-    from gamma_loc.tooling import qos, types
-    from gamma_loc.tooling.recorder import RecordedTopic, Recorder, log
+@dataclass
+class SimClock:
+    """The simulated time this process publishes on ``/clock``."""
 
-    class SimTimeRecorder(Recorder):
-        """The tooling recorder, logging each message at the simulated time it arrived."""
+    publisher: Any
+    ns: int = int(SIM_T0 * 1e9)
 
-        def wanted(self, topic: str) -> bool:
-            return topic != "/clock" and super().wanted(topic)
+    @property
+    def seconds(self) -> float:
+        return self.ns * 1e-9
 
-        def _subscribe(self, name, type_names, offers) -> None:
-            type_name = next(iter(type_names))
-            try:
-                msg_cls = types.message_class(type_name)
-                types.ensure_in_typestore(type_name)
-            except types.UnknownTypeError as err:
-                self.skipped[name] = str(err)
-                log(f"skipping {name}: {err}")
-                return
-            self.writer.add_topic(name, type_name, offers)
-            entry = RecordedTopic(name, type_name, None)
+    def advance(self, wall_s: float, speed: float) -> None:
+        self.ns += int(wall_s * speed * 1e9)
 
-            def on_message(raw: bytes) -> None:
-                self.writer.write_raw(name, stamp_ns(), raw)
-                entry.count += 1
-                entry.size += len(raw)
+    def publish(self) -> None:
+        from rosgraph_msgs.msg import Clock
 
-            entry.subscription = self.session.node.create_subscription(
-                msg_cls, name, on_message, qos.subscription_qos(offers), raw=True
-            )
-            self.recorded[name] = entry
+        from msg_adapters.stamps import from_ns
 
-    return SimTimeRecorder(session, path)
+        self.publisher.publish(Clock(clock=from_ns(self.ns)))
 
 
 def _status_line(st: dict[str, str]) -> str:
@@ -345,31 +417,30 @@ def _progress(line: str) -> None:
     print(f"[demo] {line}", flush=True)
 
 
-def run_demo(args: argparse.Namespace) -> dict[str, Any]:
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseArray, PoseStamped
-    from nav_msgs.msg import Odometry
-    from rosgraph_msgs.msg import Clock
-    from visualization_msgs.msg import MarkerArray
-
-    from gamma_loc.nodes.common import latched_qos
-    from gamma_loc.tooling.ros_context import ros_session
-    from gamma_loc.tooling.supervisor import Supervisor
-    from msg_adapters.stamps import from_ns, to_sec
-
-    out: Path = args.out
+def _fresh_out(out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     for name in (*OUTPUTS, "scenario.yaml"):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / "state", ignore_errors=True)
+    return out
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return env
+
+
+def run_demo(args: argparse.Namespace) -> dict[str, Any]:
+    from gamma_loc.tooling.supervisor import Supervisor
+
+    out = _fresh_out(args.out)
     setup = plan_setup(args)
     domain, lock = _claim_domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     specs = process_specs(setup, out, args.seed)
-    env = dict(os.environ)
-    env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     _progress(
         f"scenario {setup.scenario_path.name}, seed {args.seed}, start "
         f"{np.round(setup.start, 2).tolist()}, Q0 {setup.q0:.1f} photons/s at 1 m, "
@@ -377,156 +448,121 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     )
     wall0 = time.monotonic()
     _progress(f"kernels warm ({warm_caches(setup):.1f} s)")
-    sim_ns = int(SIM_T0 * 1e9)
-    mon = Monitor()
-    # The clock holds from a dwell record until the planner's next state message, and while that
-    # state says it is planning (waiting for the map, deciding).
-    gate: dict[str, Any] = {"since": None, "states": 0, "overdue_since": None}
-    dwell_limit_s = _imager_value(setup, "settle_time") + _imager_value(setup, "max_dwell") + 0.5
     log_file = open(out / "nodes.log", "w")  # noqa: SIM115 - closed in finally
-    supervisor = Supervisor(specs, env=env, out=log_file)
-    died: str | None = None
-    recorder = None
-    sim_end_s = 0.0
-    bag_summary: dict[str, Any] = {}
+    supervisor = Supervisor(specs, env=_child_env(), out=log_file)
+    run = GraphRun(args, setup, supervisor, wall0)
     try:
-        with ros_session("gamma_loc_demo") as session:
-            node = session.node
-            clock_pub = node.create_publisher(Clock, "/clock", 10)
-
-            def on_state(msg) -> None:
-                st = _state_of(msg)
-                if st:
-                    mon.state = st
-                    mon.state_count += 1
-
-            def on_odom(msg) -> None:
-                p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                mon.odom.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-                v = msg.twist.twist.linear
-                standing = abs(v.x) + abs(v.y) + abs(v.z) == 0.0
-                if not standing:
-                    mon.stand_since = None
-                elif mon.stand_since is None:
-                    mon.stand_since = to_sec(msg.header.stamp)
-                    mon.records_since_stand = 0
-
-            def on_dwell(_msg) -> None:
-                mon.dwell_records += 1
-                mon.records_since_stand += 1
-                gate["since"] = time.monotonic()
-                gate["states"] = mon.state_count
-
-            def on_goal(_msg) -> None:
-                mon.goals += 1
-
-            latched = latched_qos(1)
-            node.create_subscription(DiagnosticArray, "/mission/state", on_state, latched)
-            node.create_subscription(Odometry, "/odom", on_odom, 50)
-            node.create_subscription(DiagnosticArray, "/gamma_camera/dwell", on_dwell, 16)
-            node.create_subscription(PoseStamped, "/goal_pose", on_goal, latched)
-            node.create_subscription(
-                PoseArray,
-                "/radiation_map/sources",
-                lambda m: setattr(mon, "sources_msg", m),
-                latched,
-            )
-            node.create_subscription(
-                MarkerArray,
-                "/radiation_map/markers",
-                lambda m: setattr(mon, "markers_msg", m),
-                latched,
-            )
-            recorder = _make_recorder(session, out / "run.mcap", lambda: sim_ns)
-            clock_pub.publish(Clock(clock=from_ns(sim_ns)))
-            try:
-                supervisor.start()
-            except RuntimeError as err:
-                raise CliError(str(err), code=1) from None
-            _progress(f"started {len(specs)} processes; waiting for the graph")
-            wanted = {"sim_camera", *NODES}
-            camera = next(c for c in supervisor.children if c.name == "sim_camera")
-
-            def ready() -> bool:
-                # Every node on the graph, the planner talking, and the driver reading the
-                # camera (the simulated camera logs its data client).
-                return (
-                    wanted <= set(node.get_node_names())
-                    and mon.state_count > 0
-                    and any("data client" in line for line in list(camera.tail))
-                )
-
-            if not session.spin_until(lambda: ready() or bool(supervisor.poll()), 180.0):
-                missing = sorted(wanted - set(node.get_node_names()))
-                died = f"graph not ready within 180 s (missing: {', '.join(missing) or '-'})"
-            ended = [c for c in supervisor.children if c.proc.poll() is not None]
-            if ended:
-                died = f"{ended[0].name} {supervisor.why(ended[0])}"
-            recorder.discover()
-            if died is None:
-                _progress(f"graph up after {time.monotonic() - wall0:.1f} s; mission starts")
-            last_tick = time.monotonic()
-            last_print = ""
-            next_discover = 0.0
-            while died is None and not session.stop.is_set():
-                now = time.monotonic()
-                if now - wall0 > args.timeout:
-                    died = f"wall timeout ({args.timeout:g} s)"
-                    break
-                ended = supervisor.poll()
-                if ended:
-                    died = f"{ended[0].name} {supervisor.why(ended[0])}"
-                    break
-                if gate["since"] is not None and (
-                    mon.state_count > gate["states"] or now - gate["since"] > GATE_TIMEOUT_S
-                ):
-                    gate["since"] = None
-                planning = mon.state.get("phase") == "planning"
-                # A dwell ends by max_dwell at the latest: do not run past that until its record
-                # is in (the imager's first dwell, say, can take seconds of JIT to image).
-                overdue = (
-                    mon.stand_since is not None
-                    and mon.records_since_stand == 0
-                    and sim_ns * 1e-9 >= mon.stand_since + dwell_limit_s
-                )
-                if overdue and gate["overdue_since"] is None:
-                    gate["overdue_since"] = now
-                if not overdue:
-                    gate["overdue_since"] = None
-                elif now - gate["overdue_since"] > GATE_TIMEOUT_S:
-                    overdue = False  # the imager is not answering; let time run
-                if gate["since"] is None and not planning and not overdue:
-                    sim_ns += int((now - last_tick) * setup.speed * 1e9)
-                last_tick = now
-                clock_pub.publish(Clock(clock=from_ns(sim_ns)))
-                if now >= next_discover:
-                    recorder.discover()
-                    next_discover = now + 0.5
-                session.executor.spin_once(timeout_sec=CLOCK_PERIOD_S)
-                st = mon.state
-                line = _status_line(st)
-                if line != last_print:
-                    sim_s = sim_ns * 1e-9 - SIM_T0
-                    _progress(f"sim {sim_s:7.1f} s | wall {now - wall0:5.1f} s | {line}")
-                    last_print = line
-                if st.get("phase") == "stopped":
-                    _progress(f"mission stopped: {st.get('stop_reason')}")
-                    session.spin_for(1.0)  # the last map and messages into the bag
-                    break
-            sim_end_s = sim_ns * 1e-9 - SIM_T0
-            if recorder is not None:
-                recorder.close()
-                bag_summary = recorder.summary()
-                recorder = None
+        run.run()
     finally:
         killed = supervisor.stop(10.0) if supervisor.children else []
         log_file.close()
-        if recorder is not None:
-            recorder.close()
         if lock is not None:
             lock.close()
-    wall_s = time.monotonic() - wall0
-    return _finish(args, setup, mon, died, killed, sim_end_s, wall_s, bag_summary)
+    return _finish(args, setup, run, killed, time.monotonic() - wall0)
+
+
+@dataclass
+class GraphRun:
+    """One mission over the graph: start the processes, wait for the graph, drive simulated
+    time until the planner stops (or something fails), everything recorded to ``run.mcap``."""
+
+    args: argparse.Namespace
+    setup: DemoSetup
+    supervisor: Any
+    wall0: float
+    mon: Monitor = field(init=False)
+    died: str | None = None  # why the mission did not run to its end
+    sim_s: float = 0.0  # simulated seconds of mission (SIM_T0 not counted)
+    bag: dict[str, Any] = field(default_factory=dict)  # the recorder's summary
+
+    def __post_init__(self) -> None:
+        limit = _imager_value(self.setup, "settle_time") + _imager_value(self.setup, "max_dwell")
+        self.mon = Monitor(ClockGate(limit + 0.5))
+
+    def run(self) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        from gamma_loc.tooling.recorder import Recorder
+        from gamma_loc.tooling.ros_context import ros_session
+
+        with ros_session("gamma_loc_demo") as session:
+            clock = SimClock(session.node.create_publisher(Clock, "/clock", 10))
+            self.mon.subscribe(session.node)
+            # every message is logged at the simulated time it arrived
+            recorder = Recorder(
+                session, self.args.out / "run.mcap", exclude=frozenset({"/clock"}),
+                clock=lambda: clock.ns, verbose=False,
+            )  # fmt: skip
+            try:
+                clock.publish()
+                try:
+                    self.supervisor.start()
+                except RuntimeError as err:
+                    raise CliError(str(err), code=1) from None
+                n = len(self.supervisor.specs)
+                _progress(f"started {n} processes; waiting for the graph")
+                self.died = self._wait_for_graph(session)
+                recorder.discover()
+                if self.died is None:
+                    wall = time.monotonic() - self.wall0
+                    _progress(f"graph up after {wall:.1f} s; mission starts")
+                    self.died = self._mission(session, clock, recorder)
+                self.sim_s = clock.seconds - SIM_T0
+            finally:
+                recorder.close()
+            self.bag = recorder.summary()
+
+    def _wait_for_graph(self, session) -> str | None:
+        """None once every node is on the graph, the planner talks and the driver reads the
+        camera (the simulated camera logs its data client); else why not."""
+        node, supervisor = session.node, self.supervisor
+        wanted = {"sim_camera", *NODES}
+        camera = next(c for c in supervisor.children if c.name == "sim_camera")
+
+        def ready() -> bool:
+            return (
+                wanted <= set(node.get_node_names())
+                and self.mon.state_count > 0
+                and any("data client" in line for line in list(camera.tail))
+            )
+
+        died = None
+        if not session.spin_until(lambda: ready() or bool(supervisor.poll()), 180.0):
+            missing = sorted(wanted - set(node.get_node_names()))
+            died = f"graph not ready within 180 s (missing: {', '.join(missing) or '-'})"
+        ended = [c for c in supervisor.children if c.proc.poll() is not None]
+        if ended:
+            died = f"{ended[0].name} {supervisor.why(ended[0])}"
+        return died
+
+    def _mission(self, session, clock: SimClock, recorder) -> str | None:
+        """Drive simulated time until the planner stops the mission (None) or a failure."""
+        mon, last_tick, last_print, next_discover = self.mon, time.monotonic(), "", 0.0
+        while not session.stop.is_set():
+            now = time.monotonic()
+            if now - self.wall0 > self.args.timeout:
+                return f"wall timeout ({self.args.timeout:g} s)"
+            ended = self.supervisor.poll()
+            if ended:
+                return f"{ended[0].name} {self.supervisor.why(ended[0])}"
+            if not mon.gate.holds(now, mon, clock.seconds):
+                clock.advance(now - last_tick, self.setup.speed)
+            last_tick = now
+            clock.publish()
+            if now >= next_discover:
+                recorder.discover()
+                next_discover = now + 0.5
+            session.executor.spin_once(timeout_sec=CLOCK_PERIOD_S)
+            line = _status_line(mon.state)
+            if line != last_print:
+                sim_s = clock.seconds - SIM_T0
+                _progress(f"sim {sim_s:7.1f} s | wall {now - self.wall0:5.1f} s | {line}")
+                last_print = line
+            if mon.state.get("phase") == "stopped":
+                _progress(f"mission stopped: {mon.state.get('stop_reason')}")
+                session.spin_for(1.0)  # the last map and messages into the bag
+                return None
+        return None
 
 
 def camera_path(odom: np.ndarray, mount) -> np.ndarray:
@@ -541,41 +577,52 @@ def camera_path(odom: np.ndarray, mount) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def _finish(args, setup: DemoSetup, mon: Monitor, died, killed, sim_s, wall_s, bag) -> dict:
-    from gamma_loc.eval.mission_figure import mission_figure
-    from gamma_loc.mapping.export import write_ply
-    from gamma_loc.mapping.occupancy.persistence import load_snapshot
-    from gamma_loc.nodes.fim_planner import estimates_from_messages
-
-    out: Path = args.out
-    st = mon.state
-    estimates = (
-        estimates_from_messages(mon.sources_msg, mon.markers_msg) if mon.sources_msg else []
-    )
-    sources = [
+def _sources_found(estimates: list[Any], truths: np.ndarray) -> list[dict[str, Any]]:
+    """The source table as summary rows, each with its distance to the nearest true source."""
+    return [
         {
             "x": float(e.position[0]),
             "y": float(e.position[1]),
             "z": float(e.position[2]),
             "isotope": e.isotope,
             "spread_m": float(e.spread_m),
-            "error_m": float(np.min(np.linalg.norm(setup.truths - e.position, axis=1))),
+            "error_m": float(np.min(np.linalg.norm(truths - e.position, axis=1))),
         }
         for e in estimates
     ]
+
+
+def _write_map(out: Path) -> int:
+    """``map.ply`` from the mapper's last snapshot; the voxels written (0 without one)."""
+    from gamma_loc.mapping.export import write_ply
+    from gamma_loc.mapping.occupancy.persistence import load_snapshot
+
+    snapshot = out / "state" / "radiation_map.npz"
+    if not snapshot.is_file():
+        return 0
+    rmap, _ = load_snapshot(snapshot)
+    return write_ply(rmap, out / "map.ply")
+
+
+def _waypoints(out: Path) -> np.ndarray:
+    """(n, 3) dwell positions from the planner's state file."""
+    planner_state = out / "state" / "fim_planner_state.json"
+    if not planner_state.is_file():
+        return np.zeros((0, 3))
+    data = json.loads(planner_state.read_text())
+    return np.array([d["position"] for d in data.get("dwells", [])]).reshape(-1, 3)
+
+
+def _finish(args, setup: DemoSetup, run: GraphRun, killed: list[str], wall_s: float) -> dict:
+    from gamma_loc.atomic_write import atomic_write_text
+
+    out: Path = args.out
+    st, died = run.mon.state, run.died
+    sources = _sources_found(run.mon.estimates, setup.truths)
     error_m = sources[0]["error_m"] if sources else math.inf
     stop_reason = st.get("stop_reason", "") if died is None else ""
-    voxels = 0
-    snapshot = out / "state" / "radiation_map.npz"
-    if snapshot.is_file():
-        rmap, _ = load_snapshot(snapshot)
-        voxels = write_ply(rmap, out / "map.ply")
-    waypoints = np.zeros((0, 3))
-    planner_state = out / "state" / "fim_planner_state.json"
-    if planner_state.is_file():
-        data = json.loads(planner_state.read_text())
-        waypoints = np.array([d["position"] for d in data.get("dwells", [])]).reshape(-1, 3)
     success = died is None and stop_reason == "converged" and error_m <= SUCCESS_ERROR_M
+    spread_m = float(st.get("spread_m", "inf")) if st else None
     summary = {
         "success": bool(success),
         "stop_reason": stop_reason or (died or "not stopped"),
@@ -584,7 +631,7 @@ def _finish(args, setup: DemoSetup, mon: Monitor, died, killed, sim_s, wall_s, b
         "dwell_s": float(st.get("dwell_s", 0.0)),
         "distance_m": float(st.get("distance_m", 0.0)),
         "elapsed_s": float(st.get("elapsed_s", 0.0)),
-        "spread_m": float(st.get("spread_m", "inf")) if st else None,
+        "spread_m": spread_m if spread_m is not None and math.isfinite(spread_m) else None,
         "sources": sources,
         "truth": [{"x": float(t[0]), "y": float(t[1]), "z": float(t[2])} for t in setup.truths],
         "start": [float(v) for v in setup.start],
@@ -593,35 +640,34 @@ def _finish(args, setup: DemoSetup, mon: Monitor, died, killed, sim_s, wall_s, b
         "step_mode": setup.node_params["fim_planner"].get("step_mode", "adaptive"),
         "q0_photons_per_s": setup.q0,
         "speed": setup.speed,
-        "sim_s": sim_s,
+        "sim_s": run.sim_s,
         "wall_s": wall_s,
         "failure": died,
         "killed": killed,
-        "map_voxels": voxels,
-        "bag": bag,
+        "map_voxels": _write_map(out),
+        "bag": run.bag,
     }
-    if summary["spread_m"] is not None and not math.isfinite(summary["spread_m"]):
-        summary["spread_m"] = None
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    _mission_png(out / "mission.png", setup, run.mon, summary, _waypoints(out))
+    return summary
+
+
+def _mission_png(path: Path, setup: DemoSetup, mon: Monitor, summary: dict, waypoints) -> None:
+    from gamma_loc.eval.mission_figure import mission_figure
+
     traj = camera_path(np.array(mon.odom).reshape(-1, 7), setup.scenario.camera_mount)
-    est = np.array([[s["x"], s["y"], s["z"]] for s in sources[:1]]).reshape(-1, 3)
+    best = summary["sources"][:1]
+    est = np.array([[s["x"], s["y"], s["z"]] for s in best]).reshape(-1, 3)
+    error_m = summary["error_m"] if summary["error_m"] is not None else math.inf
     title = (
-        f"{setup.scenario_path.stem}, seed {args.seed}: {summary['stop_reason']}, "
+        f"{setup.scenario_path.stem}, seed {summary['seed']}: {summary['stop_reason']}, "
         f"error {error_m * 100:.1f} cm, {summary['waypoints']} waypoints, "
         f"{summary['dwell_s'] / 60:.1f} min dwell, {summary['distance_m']:.1f} m"
     )
     boxes = [(b.min, b.max) for b in setup.scenario.obstacles]
     mission_figure(
-        out / "mission.png",
-        setup.scenario.bounds,
-        traj,
-        waypoints,
-        est,
-        setup.truths,
-        title,
-        obstacles=boxes,
+        path, setup.scenario.bounds, traj, waypoints, est, setup.truths, title, obstacles=boxes
     )
-    return summary
 
 
 def run(args: argparse.Namespace) -> int:

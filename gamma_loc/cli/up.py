@@ -252,10 +252,7 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         mode_params["fim_planner"]["restore"] = False
 
     scenario_file = ng.write_params_file(workdir / "scenario_params.yaml", scenario_params)
-    mode_file = ng.write_params_file(
-        workdir / "mode_params.yaml",
-        {n: ng.only_declared(n, p) for n, p in mode_params.items()},
-    )
+    mode_file = ng.write_params_file(workdir / "mode_params.yaml", mode_params)
     specs = list(extra)
     for node in nodes:
         files = [ng.default_params_file(node), scenario_file, *args.params, mode_file]

@@ -1,5 +1,8 @@
 """Markdown tables of the nodes' topics, services and parameters, generated from the code.
 
+This is the one module of ``gamma_loc.tooling`` and ``gamma_loc.cli`` that imports node modules
+(to read their static tables); the rest know the nodes by name and talk to them over DDS.
+
 Every node module declares ``PARAMETERS`` (``ParamSpec``) and ``TOPICS`` (``TopicSpec``)
 statically; README.md carries the tables rendered here between markers, and a test checks that
 they still agree with the code::
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import re
 import sys
 from collections.abc import Iterable
@@ -31,6 +35,13 @@ MARKER = "gamma_loc.tooling.docs"
 
 def node_module(node: str) -> Any:
     return importlib.import_module(f"gamma_loc.nodes.{node}")
+
+
+def declared_parameters(node: str) -> dict[str, Any] | None:
+    """name -> ParamSpec of a node module's static table; None if there is no such module."""
+    if importlib.util.find_spec(f"gamma_loc.nodes.{node}") is None:
+        return None
+    return {spec.name: spec for spec in getattr(node_module(node), "PARAMETERS", [])}
 
 
 def node_tables() -> dict[str, tuple[list[Any], list[Any]]]:

@@ -9,12 +9,14 @@ this order (later wins):
 3. the user's ``--params`` files,
 4. what the chosen transport flags say (``--tcp H:P`` really means that host and port),
    plus ``use_sim_time`` when replaying a bag.
+
+This module knows the nodes by name only: it imports no node module (their parameter tables are
+read by :mod:`gamma_loc.tooling.docs` and the tests, which check that every parameter written
+here is one its node declares).
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import shutil
 import sys
 from collections.abc import Mapping
@@ -60,13 +62,12 @@ def default_params_file(node: str) -> Path | None:
     return path if path is not None and path.is_file() else None
 
 
-def declared_parameters(node: str) -> dict[str, Any] | None:
-    """name -> ParamSpec of a node module's static table; None if the module is not built."""
-    module_name = f"{PACKAGE}.nodes.{node}"
-    if importlib.util.find_spec(module_name) is None:
-        return None
-    module = importlib.import_module(module_name)
-    return {spec.name: spec for spec in getattr(module, "PARAMETERS", [])}
+def shipped_parameters(node: str) -> dict[str, Any]:
+    """The values in ``config/<node>.yaml``, the first file every node loads ({} if none)."""
+    path = default_params_file(node)
+    data = yaml.safe_load(path.read_text()) if path is not None else None
+    section = (data or {}).get(node) or {}
+    return dict(section.get("ros__parameters") or {})
 
 
 def _flat(values: Any) -> list[float]:
@@ -74,7 +75,7 @@ def _flat(values: Any) -> list[float]:
 
 
 def scenario_parameters(scenario: Any) -> dict[str, dict[str, Any]]:
-    """Node parameters that must agree with a simulated world (only those a node declares)."""
+    """Node parameters that must agree with a simulated world."""
     bounds = _flat(scenario.bounds)
     mount = np.asarray(scenario.camera_mount, dtype=float)
     if mount.shape == (4, 4):
@@ -102,14 +103,7 @@ def scenario_parameters(scenario: Any) -> dict[str, dict[str, Any]]:
             start=_flat(robot.start)[:3], speed=float(robot.speed), planar=bool(robot.planar)
         )
         per_node["fim_planner"]["planar"] = bool(robot.planar)
-    return {node: only_declared(node, params) for node, params in per_node.items()}
-
-
-def only_declared(node: str, params: Mapping[str, Any]) -> dict[str, Any]:
-    declared = declared_parameters(node)
-    if declared is None:
-        return dict(params)
-    return {k: v for k, v in params.items() if k in declared or k == "use_sim_time"}
+    return per_node
 
 
 class _NoAliasDumper(yaml.SafeDumper):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,9 @@ class Recorder:
     session: RosSession
     path: Path
     topics: list[str] | None = None  # None: every topic except ROS infrastructure
+    exclude: frozenset[str] = frozenset()  # never these (the demo's own /clock)
+    clock: Callable[[], int] = time.time_ns  # log time of a message, ns (the demo: sim time)
+    verbose: bool = True  # log each topic as it is picked up
     recorded: dict[str, RecordedTopic] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)  # topic -> why (reported once)
 
@@ -47,6 +50,8 @@ class Recorder:
         self.writer = BagWriter(self.path)  # BagError if it exists: before any subscription
 
     def wanted(self, topic: str) -> bool:
+        if topic in self.exclude:
+            return False
         if self.topics is not None:
             return topic in self.topics
         return topic not in graph.INFRASTRUCTURE_TOPICS
@@ -65,7 +70,7 @@ class Recorder:
     def _subscribe(self, name: str, type_names: Iterable[str], offers: list[Any]) -> None:
         type_names = list(type_names)
         type_name = type_names[0]
-        if len(type_names) > 1:
+        if len(type_names) > 1 and self.verbose:
             log(f"{name} has several types {type_names}; recording {type_name}")
         try:
             msg_cls = types.message_class(type_name)
@@ -78,7 +83,7 @@ class Recorder:
         entry = RecordedTopic(name, type_name, None)
 
         def on_message(raw: bytes) -> None:
-            self.writer.write_raw(name, time.time_ns(), raw)
+            self.writer.write_raw(name, self.clock(), raw)
             entry.count += 1
             entry.size += len(raw)
 
@@ -86,7 +91,8 @@ class Recorder:
             msg_cls, name, on_message, qos.subscription_qos(offers), raw=True
         )
         self.recorded[name] = entry
-        log(f"recording {name} [{type_name}] ({qos.describe(offers[0])})")
+        if self.verbose:
+            log(f"recording {name} [{type_name}] ({qos.describe(offers[0])})")
 
     def run(self, duration: float | None = None) -> None:
         """Record until ``duration`` seconds have passed or the session is stopped."""

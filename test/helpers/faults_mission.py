@@ -118,9 +118,7 @@ class Mission:
         per_node["camera_driver"].update(
             transport="tcp", host="127.0.0.1", port=driver_port, control_port=control
         )
-        params = ng.write_params_file(
-            self.workdir / "params.yaml", {n: ng.only_declared(n, p) for n, p in per_node.items()}
-        )
+        params = ng.write_params_file(self.workdir / "params.yaml", per_node)
         self.args: dict[str, list[str]] = {}
         for n in NODES:
             files = [f for f in (ng.default_params_file(n), params) if f is not None]
