@@ -8,26 +8,17 @@ import math
 
 import numpy as np
 import pytest
+from helpers.compton_pairs import compton_pairs
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
 from gamma_loc.imaging.dwells import DwellConfig
 from gamma_loc.imaging.imager import ImagerCore
 from gamma_loc.imaging.pipeline import image_dwell
 from gamma_loc.imaging.slicer import SliceConfig, SliceTracker
-from gamma_loc.listmode import HIT_DTYPE, event_slices
+from gamma_loc.listmode import event_slices
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import PointSource, World
-
-
-def _events(times: np.ndarray) -> np.ndarray:
-    """Two-hit Compton pairs (200 + 461.66 keV = the Cs-137 line) at ``times``."""
-    hits = np.zeros(2 * times.size, HIT_DTYPE)
-    hits["event"] = np.repeat(np.arange(times.size), 2)
-    hits["t"] = np.repeat(times, 2)
-    hits["energy"] = np.tile([200.0, 461.66], times.size)
-    hits["x"] = np.tile([0.001, -0.004], times.size)
-    return hits
 
 
 def _pose(t: float) -> np.ndarray:
@@ -37,7 +28,7 @@ def _pose(t: float) -> np.ndarray:
 def test_every_event_lands_in_exactly_one_slice_in_any_interleaving():
     rng = np.random.default_rng(3)
     ev_t = np.sort(rng.uniform(95.0, 125.0, 3000))  # events from before the odometry starts
-    hits = _events(ev_t)
+    hits = compton_pairs(ev_t)
     mount = make_pose([0.0, 0.0, 0.5])
     tracker = SliceTracker(SliceConfig(slice_s=10.0), camera_mount=mount)
     dwells = []
@@ -77,7 +68,7 @@ def test_a_slice_without_odometry_is_skipped_not_posed_at_a_guess():
     out = []
     for t in np.arange(0.0, 2.01, 0.1):
         out += tracker.add_odometry(t, _pose(t))
-    out += tracker.add_events(_events(np.linspace(0.0, 9.9, 100)))
+    out += tracker.add_events(compton_pairs(np.linspace(0.0, 9.9, 100)))
     for t in np.arange(8.0, 10.01, 0.1):  # odometry back after 6 s of nothing
         out += tracker.add_odometry(t, _pose(t))
     out += tracker.flush()

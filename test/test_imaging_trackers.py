@@ -3,35 +3,24 @@ the node's parameter values; its status and dwell reports (pure core, no ROS).""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
+from helpers.compton_pairs import compton_pairs
 
 from gamma_loc.imaging.dwells import DwellConfig, DwellTracker
 from gamma_loc.imaging.imager import ImagerCore, dwell_report, imager_from_parameters
 from gamma_loc.imaging.slicer import SliceConfig, SliceTracker
 from gamma_loc.imaging.trackers import MOTION_CHOICES, DwellTracking, make_tracker
-from gamma_loc.listmode import HIT_DTYPE
 
-# the mlem_imager node's defaults (config/mlem_imager.yaml), as declare_parameters returns them
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "mlem_imager.yaml"
+# the mlem_imager node's shipped values (as declare_parameters hands them over), camera raised
 NODE_DEFAULTS = {
-    "isotopes": ["Cs-137"], "camera_mount": [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
-    "settle_time": 1.0, "max_dwell": 120.0, "min_cones": 400, "position_tolerance": 0.02,
-    "angle_tolerance_deg": 2.0, "min_duration": 1.0, "motion": "dwell", "slice_s": 10.0,
-    "max_gap_s": 0.5, "assume_static": False, "resolution_deg": 2.0, "iterations": 30,
-    "tolerance": 0.0, "window_fwhm": 1.5, "max_sigma_deg": 30.0, "kernel_cutoff_sigma": 2.0,
-    "sequencing": "likelihood", "sensitivity": "analytic", "peak_min_separation_deg": 20.0,
-    "peak_min_relative": 0.2,
-}  # fmt: skip
-
-
-def _pairs(times: np.ndarray) -> np.ndarray:
-    """Two-hit Compton pairs (200 + 461.66 keV = the Cs-137 line) at ``times``."""
-    hits = np.zeros(2 * times.size, HIT_DTYPE)
-    hits["event"] = np.repeat(np.arange(times.size), 2)
-    hits["t"] = np.repeat(times, 2)
-    hits["energy"] = np.tile([200.0, 461.66], times.size)
-    hits["x"] = np.tile([0.001, -0.004], times.size)
-    return hits
+    **yaml.safe_load(CONFIG.read_text())["mlem_imager"]["ros__parameters"],
+    "camera_mount": [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
+}
 
 
 def test_the_factory_picks_the_variant_by_motion_and_refuses_others():
@@ -73,14 +62,14 @@ def test_assume_static_images_without_odometry_and_status_reports_garbage():
     assert core.describe().endswith("(assume_static: no odometry)")
     dwells = []
     for k in range(10):  # 0.5 s batches of 5 events; each brings an identity pose
-        dwells += core.add_events(_pairs(100.0 + 0.5 * k + np.linspace(0.0, 0.4, 5)))
+        dwells += core.add_events(compton_pairs(100.0 + 0.5 * k + np.linspace(0.0, 0.4, 5)))
     assert [d.reason for d in dwells] == ["min_cones", "min_cones"]
     assert np.allclose(dwells[0].camera_pose[:3, 3], [0.0, 0.0, 0.5])  # origin + mount
     healthy, message, values = core.status()
     assert healthy and message == "dwelling" and values["odometry"] == "10"
     assert values["discarded_dwells"] == "0" and values["state"] == "dwelling"
 
-    garbage = _pairs(np.array([106.0]))
+    garbage = compton_pairs(np.array([106.0]))
     garbage["energy"][0] = -5.0
     core.add_events(garbage)
     healthy, message, values = core.status()

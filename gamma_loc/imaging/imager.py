@@ -192,14 +192,10 @@ def imager_from_parameters(p: Mapping[str, Any]) -> ImagerCore:
         sequencing=str(p["sequencing"]),
         sensitivity=str(p["sensitivity"]),
     )
-    dwell = DwellConfig(
-        settle_time=float(p["settle_time"]),
-        max_dwell=float(p["max_dwell"]),
-        min_cones=int(p["min_cones"]),
-        position_tolerance=float(p["position_tolerance"]),
-        angle_tolerance_deg=float(p["angle_tolerance_deg"]),
-        min_duration=float(p["min_duration"]),
-    )
+    dwell_floats = (
+        "settle_time", "max_dwell", "position_tolerance", "angle_tolerance_deg", "min_duration",
+    )  # fmt: skip
+    dwell = DwellConfig(min_cones=int(p["min_cones"]), **{k: float(p[k]) for k in dwell_floats})
     slices = SliceConfig(slice_s=float(p["slice_s"]), max_gap_s=float(p["max_gap_s"]))
     return ImagerCore(
         [str(w) for w in p["isotopes"]],
