@@ -50,7 +50,7 @@ def test_dwell_stops_once_enough_cones_and_feeds_the_map():
     u = (SOURCE - near.position) / np.linalg.norm(SOURCE - near.position)
     assert np.degrees(np.arccos(np.clip(near.peak_direction @ u, -1, 1))) < 6.0
     assert mapping.map["Cs-137"].dwells == 2
-    assert est is not None and est.isotope == "Cs-137"
+    assert est and est[0].isotope == "Cs-137"  # the source table, most confident first
 
 
 def test_max_dwell_caps_a_dwell_without_photons():

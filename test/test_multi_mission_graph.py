@@ -41,20 +41,17 @@ PARAMS = {
 
 @pytest.mark.timeout(1200)
 def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64MultiArray
+    from sensor_msgs.msg import PointCloud2
 
-    activities: list[np.ndarray] = []
-    qos = QoSProfile(
-        depth=1,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    from gamma_loc.nodes.common import latched_qos
+    from msg_adapters.estimates import estimates_from_message
+
+    tables: list = []  # the mapper's source tables, as the planner reads them
     ros_node.create_subscription(
-        Float64MultiArray,
-        "/radiation_map/sources/activity",
-        lambda m: activities.append(np.asarray(m.data).reshape(-1, 2)),
-        qos,
+        PointCloud2,
+        "/radiation_map/estimates",
+        lambda m: tables.append(estimates_from_message(m)),
+        latched_qos(1),
     )
     mission = Mission(ros_node, tmp_path, scenario=SCENARIO, node_params=PARAMS)
     try:
@@ -71,15 +68,14 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
             )
         mission.idle(2.0)
         assert not mission.dead(), mission.logs()
-        poses = mission.watch.sources[-1].poses
-        found = np.array([[p.position.x, p.position.y, p.position.z] for p in poses])
-        act = activities[-1]
+        table = tables[-1]
+        found = np.array([e.position for e in table]).reshape(-1, 3)
         errors, ratios = [], []
         for position, activity in TRUTH:
             d = np.linalg.norm(found - np.array(position), axis=1)
             k = int(np.argmin(d))
             errors.append(float(d[k]))
-            ratios.append(float(act[k, 0] / activity))
+            ratios.append(float(table[k].activity_uci / activity))
         print(
             "\nmulti-source graph: "
             + json.dumps(
@@ -88,7 +84,7 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
                     "elapsed_s": round(float(st["elapsed_s"]), 1),
                     "errors_m": [round(e, 3) for e in errors],
                     "activity_ratio": [round(r, 3) for r in ratios],
-                    "sources_published": len(poses),
+                    "sources_published": len(table),
                 }
             )
         )

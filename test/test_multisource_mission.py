@@ -6,7 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.eval.beyond_active import SearchSettings, SearchTask, run_search_trial, summarize
+from gamma_loc.eval.beyond_active import (
+    MultiCampaignSettings,
+    SearchTask,
+    run_search_trial,
+    summarize,
+)
 from gamma_loc.planning.multi.planner import MultiSourceConfig
 
 SCENARIO = """
@@ -31,7 +36,7 @@ def _cache(tmp_path_factory):
 def test_two_sources_found_and_the_room_observed(tmp_path):
     path = tmp_path / "room.yaml"
     path.write_text(SCENARIO)
-    settings = SearchSettings(
+    settings = MultiCampaignSettings(
         scenario=str(path),
         seed=3,
         time_limit_s=1200.0,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.estimation.apsl import FittedSource
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.geometry import make_pose
 from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.planning.environment import Environment
@@ -18,9 +18,13 @@ BOUNDS = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 10.0]])
 RESPONSE = ResponseModel("Cs-137", (2e-5, 0.0, 0.0, 0.0), 0.0, 662.0)
 
 
-def _source(pos, sigma, activity=300.0) -> FittedSource:
-    cov = np.diag([sigma**2, (0.5 * sigma) ** 2, (0.5 * sigma) ** 2, 25.0])
-    return FittedSource(np.asarray(pos, float), activity, cov, "Cs-137", 1000.0)
+def _source(pos, sigma, activity=300.0) -> SourceEstimate:
+    """A fitted source's row of the source table (position sigma ``sigma``)."""
+    cov = np.diag([sigma**2, (0.5 * sigma) ** 2, (0.5 * sigma) ** 2])
+    return SourceEstimate.from_covariance(
+        np.asarray(pos, float), cov, isotope="Cs-137", activity_uci=activity,
+        activity_sigma_uci=5.0, n_events=1000,
+    )  # fmt: skip
 
 
 def _coverage(points, seconds, activity=100.0, min_cones=30.0) -> CoverageMap:

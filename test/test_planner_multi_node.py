@@ -1,8 +1,9 @@
 """``fim_planner`` with ``strategy: multi`` as a real process over DDS.
 
-This test plays the imager (dwell records) and the ``mlem3d`` mapper (fitted sources with
-covariances and activities, in the mapper's own message layout: ``mapper_mlem3d.
-fitted_messages``), and checks the three decisions of the multi-source planner in turn:
+This test plays the imager (dwell records) and the ``mlem3d`` mapper (its fitted sources as the
+source table ``/radiation_map/estimates``, positions with covariances and activities: what
+``FittedSource.as_estimate`` makes of a fit), and checks the three decisions of the multi-source
+planner in turn:
 
 1. one source imprecise, one precise: the goal serves the imprecise one;
 2. both precise, but the space is not yet observed (two 10 s dwells): the goal explores;
@@ -22,19 +23,17 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import PoseStamped
 from ros_harness import ConsoleProcess, spin_until
-from sensor_msgs.msg import Image
-from std_msgs.msg import Float64MultiArray
-from visualization_msgs.msg import MarkerArray
+from sensor_msgs.msg import Image, PointCloud2
 
 from gamma_loc.estimation.apsl import FittedSource
 from gamma_loc.geometry import make_pose
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.nodes.common import latched_qos
-from gamma_loc.nodes.mapper_mlem3d import fitted_messages
 from msg_adapters.dwell import dwell_to_messages
+from msg_adapters.estimates import estimates_message
 from msg_adapters.stamps import from_sec
 
 pytestmark = pytest.mark.ros
@@ -56,12 +55,7 @@ class MapperAndImager:
         self.node = node
         self.img = node.create_publisher(Image, "/gamma_camera/image", q)
         self.rec = node.create_publisher(DiagnosticArray, "/gamma_camera/dwell", q)
-        self.pubs = [
-            node.create_publisher(PoseArray, "/radiation_map/sources", q),
-            node.create_publisher(MarkerArray, "/radiation_map/markers", q),
-            node.create_publisher(Float64MultiArray, "/radiation_map/sources/covariance", q),
-            node.create_publisher(Float64MultiArray, "/radiation_map/sources/activity", q),
-        ]
+        self.table = node.create_publisher(PointCloud2, "/radiation_map/estimates", q)
         self.n = 0
 
     def dwell(self, position, start: float, duration: float) -> None:
@@ -76,10 +70,8 @@ class MapperAndImager:
         spin_until(self.node, lambda: False, 0.3)
 
     def sources(self, fitted: list[FittedSource], stamp: float) -> None:
-        for pub, msg in zip(
-            self.pubs, fitted_messages(fitted, "map", from_sec(stamp)), strict=True
-        ):
-            pub.publish(msg)
+        table = [s.as_estimate() for s in fitted]
+        self.table.publish(estimates_message(table, "map", from_sec(stamp)))
 
 
 WALL_SOURCE = _source(WALL, 0.8, 5.0)
@@ -120,7 +112,7 @@ def test_multi_strategy_serves_explores_and_stops(ros_node, tmp_path):
     with _planner(state_file) as planner:
         assert planner.wait_for_output("ready: strategy multi", 60), planner.output()
         assert spin_until(ros_node, lambda: world.rec.get_subscription_count() > 0, 20)
-        assert spin_until(ros_node, lambda: world.pubs[2].get_subscription_count() > 0, 20)
+        assert spin_until(ros_node, lambda: world.table.get_subscription_count() > 0, 20)
 
         # 1. A is imprecise (0.3 m), B is done (0.02 m): serve A.
         world.dwell([3.0, 3.0, 1.0], T0, 10.0)

@@ -14,14 +14,14 @@ from ros_harness import ConsoleProcess, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.geometry import make_pose
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.sky_grid import SkyGrid
-from gamma_loc.mapping.occupancy.sources import SourceEstimate as MapEstimate
 from gamma_loc.nodes.common import latched_qos
-from gamma_loc.nodes.fim_planner import STATE_STATUS_NAME
-from gamma_loc.nodes.radiation_mapper import markers_message, sources_message
 from msg_adapters.dwell import dwell_to_messages
+from msg_adapters.estimates import estimates_message
+from msg_adapters.mission import state_from_message
 from msg_adapters.stamps import from_sec, to_sec
 from msg_adapters.transforms import matrix_to_odometry
 
@@ -31,13 +31,6 @@ SOURCE = np.array([7.5, 7.5, 7.5])
 SKY = SkyGrid.from_resolution(3.0)
 
 
-def _state(msg: DiagnosticArray) -> dict[str, str]:
-    for s in msg.status:
-        if s.name == STATE_STATUS_NAME:
-            return {kv.key: kv.value for kv in s.values}
-    return {}
-
-
 class Watch:
     def __init__(self, node) -> None:
         self.goals: list[PoseStamped] = []
@@ -45,9 +38,8 @@ class Watch:
         self.odom: list[Odometry] = []
         q = latched_qos(1)
         node.create_subscription(PoseStamped, "/goal_pose", self.goals.append, q)
-        node.create_subscription(
-            DiagnosticArray, "/mission/state", lambda m: self.states.append(_state(m)), q
-        )
+        on_state = lambda m: self.states.append(state_from_message(m))  # noqa: E731
+        node.create_subscription(DiagnosticArray, "/mission/state", on_state, q)
         node.create_subscription(Odometry, "/odom", self.odom.append, 50)
 
     def goal(self, k: int = -1) -> np.ndarray:
@@ -73,18 +65,17 @@ def _dwell(n: int, position, t_end: float) -> DwellImage:
 
 
 class Feeder:
-    """Plays the imager and the mapper towards the planner."""
+    """Plays the imager and the mapper (its source table) towards the planner."""
 
     def __init__(self, node) -> None:
-        from geometry_msgs.msg import PoseArray
-        from visualization_msgs.msg import MarkerArray
+        from sensor_msgs.msg import PointCloud2
 
         self.node = node
         q16 = latched_qos(16)
         self.img = node.create_publisher(Image, "/gamma_camera/image", q16)
         self.rec = node.create_publisher(DiagnosticArray, "/gamma_camera/dwell", q16)
-        self.src = node.create_publisher(PoseArray, "/radiation_map/sources", latched_qos(1))
-        self.mrk = node.create_publisher(MarkerArray, "/radiation_map/markers", latched_qos(1))
+        q1 = latched_qos(1)
+        self.table = node.create_publisher(PointCloud2, "/radiation_map/estimates", q1)
         self.odom = node.create_publisher(Odometry, "/odom", 10)
 
     def dwell(self, d: DwellImage) -> None:
@@ -93,18 +84,19 @@ class Feeder:
             self.img.publish(im)
         self.rec.publish(record)
 
-    def map(self, estimates: list[MapEstimate], t: float) -> None:
-        stamp = from_sec(t)
-        self.src.publish(sources_message(estimates, "map", stamp))
-        self.mrk.publish(markers_message(estimates, "map", stamp, 0.1))
+    def map(self, estimates: list[SourceEstimate], t: float) -> None:
+        self.table.publish(estimates_message(estimates, "map", from_sec(t)))
 
     def pose(self, position) -> None:
         self.odom.publish(matrix_to_odometry(make_pose(position)))
 
 
-def _estimate(spread: float, offset=0.2) -> MapEstimate:
+def _estimate(spread: float, offset=0.2) -> SourceEstimate:
+    """An occupancy component's row of the source table (no activity)."""
     cov = np.eye(3) * spread**2
-    return MapEstimate(SOURCE + offset, cov, spread, 0.95, "Cs-137", 12)
+    return SourceEstimate.from_covariance(
+        SOURCE + offset, cov, isotope="Cs-137", confidence=0.95, n_voxels=12
+    )
 
 
 def _planner(state_file, *extra: str) -> ConsoleProcess:

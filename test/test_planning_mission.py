@@ -7,15 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from gamma_loc.mapping.occupancy.sources import spread_of
+from gamma_loc.estimation.table import spread_of
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import fim_bearing
 from gamma_loc.planning.loop import run_mission
 from gamma_loc.planning.mission import (
-    STOP_CONVERGED,
-    STOP_MAX_WAYPOINTS,
-    STOP_NO_WAYPOINT,
-    STOP_TIME_LIMIT,
     TARGET_CENTRE,
     TARGET_MAP,
     TARGET_RAY,
@@ -27,6 +23,7 @@ from gamma_loc.planning.mission import (
     triangulate,
 )
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
+from gamma_loc.planning.stop import StopReason
 from gamma_loc.sim.robot import StraightLineRobot
 
 ENV = Environment.from_bounds([[0, 0, 0], [15, 15, 15]])
@@ -56,7 +53,7 @@ def test_two_peak_rays_triangulate_and_a_map_estimate_takes_over():
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - p))
     assert m.decide(80.0, [3.0, 1.0, 2.0]).reason == TARGET_TRIANGULATED
     assert np.allclose(m.target()[0], SOURCE, atol=1e-9)
-    m.set_estimate(SourceEstimate(np.array([7.0, 8.0, 7.0]), 0.5))
+    m.set_estimates([SourceEstimate(np.array([7.0, 8.0, 7.0]), 0.5)])
     assert m.target()[1] == TARGET_MAP
 
 
@@ -86,13 +83,13 @@ def test_stops_when_converged_and_says_why():
     ring = _ring(4)
     for i, p in enumerate(ring[:3]):
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - p))
-    m.set_estimate(SourceEstimate(SOURCE, 0.16))
+    m.set_estimates([SourceEstimate(SOURCE, 0.16)])
     assert not m.decide(110.0, ring[2]).stop
     m.add_dwell(_dwell(ring[3], t0=120.0))
-    m.set_estimate(SourceEstimate(SOURCE, 0.149))
+    m.set_estimates([SourceEstimate(SOURCE, 0.149)])
     d = m.decide(150.0, ring[3])
-    assert d.stop and d.reason == STOP_CONVERGED
-    assert m.state.stopped and m.state.stop_reason == STOP_CONVERGED
+    assert d.stop and d.reason == StopReason.CONVERGED
+    assert m.state.stopped and m.state.stop_reason == StopReason.CONVERGED
     assert m.state.waypoints == 4 and m.state.dwell_s == pytest.approx(120.0)
     assert m.state.geometry_sd_m < 0.15
     assert m.decide(160.0, [0, 0, 0]) is d  # a stopped mission stays stopped
@@ -104,14 +101,14 @@ def test_a_tight_estimate_seen_from_one_side_does_not_stop_the_mission():
     m = Mission(MissionConfig(ENV, stop_spread_m=0.15))
     for i, p in enumerate(([1.0, 1.0, 1.0], [1.5, 1.0, 1.0])):
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - np.array(p)))
-    m.set_estimate(SourceEstimate(SOURCE, 0.03))
+    m.set_estimates([SourceEstimate(SOURCE, 0.03)])
     d = m.decide(80.0, [1.5, 1.0, 1.0])
     assert not d.stop and m.state.geometry_sd_m > 1.0
     # Without the guard the paper's rule alone stops.
     m = Mission(MissionConfig(ENV, stop_spread_m=0.15, stop_geometry_m=0.0))
     m.add_dwell(_dwell([1.0, 1.0, 1.0], peak=SOURCE - 1.0))
-    m.set_estimate(SourceEstimate(SOURCE, 0.03))
-    assert m.decide(30.0, [1.0, 1.0, 1.0]).reason == STOP_CONVERGED
+    m.set_estimates([SourceEstimate(SOURCE, 0.03)])
+    assert m.decide(30.0, [1.0, 1.0, 1.0]).reason == StopReason.CONVERGED
 
 
 def test_time_limit_counts_dwells_and_travel():
@@ -120,17 +117,18 @@ def test_time_limit_counts_dwells_and_travel():
     assert not m.decide(1899.0, [1, 1, 1]).stop  # 1799 s since the mission began
     m.add_dwell(_dwell(m.decisions[-1].goal, t0=1899.0, dt=1.0))
     d = m.decide(1900.0, m.dwells[-1].position)
-    assert d.stop and d.reason == STOP_TIME_LIMIT and m.state.elapsed_s == pytest.approx(1800.0)
+    assert d.stop and d.reason == StopReason.TIME_LIMIT
+    assert m.state.elapsed_s == pytest.approx(1800.0)
 
 
 def test_max_waypoints_and_no_feasible_waypoint():
     m = Mission(MissionConfig(ENV, max_waypoints=1))
     m.add_dwell(_dwell([1, 1, 1]))
-    assert m.decide(30.0, [1, 1, 1]).reason == STOP_MAX_WAYPOINTS
+    assert m.decide(30.0, [1, 1, 1]).reason == StopReason.MAX_WAYPOINTS
     tiny = Environment.from_bounds([[0, 0, 0], [1, 1, 1]], margin=0.45)
     m = Mission(MissionConfig(tiny, step=FixedStep(1.0), min_step_m=0.2))
     m.add_dwell(_dwell([0.5, 0.5, 0.5], peak=np.array([1.0, 0, 0])))
-    assert m.decide(30.0, [0.5, 0.5, 0.5]).reason == STOP_NO_WAYPOINT
+    assert m.decide(30.0, [0.5, 0.5, 0.5]).reason == StopReason.NO_WAYPOINT
 
 
 def test_step_shrinks_when_the_full_step_is_infeasible():
@@ -148,7 +146,7 @@ def test_planar_goals_keep_the_height_of_the_first_dwell():
     p = np.array([2.0, 3.0, 0.4])
     for i in range(4):
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - p))
-        m.set_estimate(SourceEstimate(SOURCE, 1.0))
+        m.set_estimates([SourceEstimate(SOURCE, 1.0)])
         d = m.decide(40.0 * i + 30, p)
         assert d.goal[2] == pytest.approx(0.4)
         p = d.goal
@@ -205,9 +203,9 @@ class GaussianBearingSensor:
         obs = DwellObservation(p, start, start + self.dwell_s, counts, peak)
         est = triangulate(self.rays) if len(self.rays) >= 2 else None
         if est is None:
-            return obs, None
+            return obs, []
         info = sum(fim_bearing(o - est, self.sigma) for o, _ in self.rays)
-        return obs, SourceEstimate(est, spread_of(np.linalg.inv(info)))
+        return obs, [SourceEstimate(est, spread_of(np.linalg.inv(info)))]
 
 
 @pytest.mark.parametrize("policy", [AdaptiveStep(), FixedStep(2.0)], ids=["adaptive", "2m"])
@@ -219,7 +217,7 @@ def test_in_process_loop_localizes(policy):
         sensor = GaussianBearingSensor(SOURCE, math.radians(2.0), 626.0, 30.0, seed)
         cfg = MissionConfig(ENV, step=policy, q0=626.0, sigma_b=math.radians(2.0))
         result = run_mission(Mission(cfg), StraightLineRobot(start, speed=0.5), sensor)
-        assert result.stop_reason == STOP_CONVERGED, result.state
+        assert result.stop_reason == StopReason.CONVERGED, result.state
         assert 3 <= len(result.waypoints) < 60
         assert result.state["dwell_s"] == pytest.approx(30.0 * len(result.waypoints))
         path = np.linalg.norm(np.diff(result.waypoints, axis=0), axis=1).sum()

@@ -41,7 +41,7 @@ def one_dwell_step(policy, distance_m, dwell_s, imaged_rate=IMAGED_RATE_500UCI, 
     mission = Mission(MissionConfig(ENV, step=policy, q0=q0), start_time=0.0)
     imaged = int(round(imaged_rate * dwell_s / distance_m**2))
     mission.add_dwell(DwellObservation(p, 0.0, dwell_s, 0, CENTRE - p, imaged))
-    mission.set_estimate(SourceEstimate(CENTRE, float("inf")))
+    mission.set_estimates([SourceEstimate(CENTRE, float("inf"))])
     return mission.decide(dwell_s, p).step
 
 

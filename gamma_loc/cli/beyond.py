@@ -156,7 +156,7 @@ def run_multisource(args: argparse.Namespace, out: Path) -> dict:
         raise CliError(f"{scenario.path}: sources: a search needs at least one source")
     if not args.time_limit > 0:
         raise CliError(f"--time-limit must be > 0 s, got {args.time_limit}")
-    settings = beyond_active.SearchSettings(
+    settings = beyond_active.MultiCampaignSettings(
         scenario=str(scenario.path),
         seed=args.seed,
         time_limit_s=args.time_limit,

@@ -24,9 +24,11 @@ from gamma_loc.eval.sensor import ActiveSensor, DwellPolicy, ExtractionSettings,
 from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.planning.environment import Environment
+from gamma_loc.planning.factory import PlannerSettings, make_mission
 from gamma_loc.planning.loop import run_mission
-from gamma_loc.planning.mission import Mission, MissionConfig
+from gamma_loc.planning.mission import MissionConfig
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
+from gamma_loc.planning.stop import StopReason
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.robot import StraightLineRobot
 from gamma_loc.sim.scenario import Scenario, find_scenario, load_scenario
@@ -176,7 +178,8 @@ def run_trial(task: TrialTask) -> dict:
     speed = scenario.robot.speed if scenario.robot is not None else 0.5
     robot = StraightLineRobot(start, speed=speed, planar=config.planar)
     mount = pose_from_xyz_rpy(scenario.camera_mount)
-    result = run_mission(Mission(config), robot, sensor, camera_mount=mount)
+    mission = make_mission("single", PlannerSettings(single=config))
+    result = run_mission(mission, robot, sensor, camera_mount=mount)
     err = result.error_m(source.position)
     state = result.state
     record = {
@@ -185,7 +188,7 @@ def run_trial(task: TrialTask) -> dict:
         "start": [float(v) for v in start],
         "source": [float(v) for v in source.position],
         "stop_reason": result.stop_reason,
-        "success": result.stop_reason == "converged",
+        "success": result.stop_reason == StopReason.CONVERGED,
         "waypoints": int(state["waypoints"]),
         "error_cm": float(err * 100.0) if math.isfinite(err) else None,
         "dwell_min": float(state["dwell_s"]) / 60.0,

@@ -1,12 +1,14 @@
 """Multi-source active search on the 3-source version of the Table II space.
 
-One trial is a whole mission in process: the robot starts at a random point (seeded, at least
-2 m from every source), the Monte Carlo camera dwells (or, ``free_moving``, records while the
-robot drives), every event goes to the world with its pose, and after every dwell the APSL fit
-(:mod:`gamma_loc.estimation`) re-estimates all sources from all events so far (warm-started from
-the previous fit). The multi-source planner (:mod:`gamma_loc.planning.multi`) then serves the least
-certain source or explores what is unobserved, until every source is precise and the whole space
-observed, or the time limit. Success: every true source has a fitted estimate within
+One trial is a whole mission in process (:func:`gamma_loc.planning.loop.run_mission`): the robot
+starts at a random point (seeded, at least 2 m from every source), the Monte Carlo camera dwells
+(or, ``free_moving``, records while the robot drives), every event goes to the world with its
+pose, and after every dwell the APSL fit (:mod:`gamma_loc.estimation`) re-estimates all sources
+from all events so far (warm-started from the previous fit). The multi-source mission core
+(:class:`gamma_loc.planning.multi.MultiMission`, the one ``fim_planner`` runs with ``strategy:
+multi``, bounds rule included: fits pinned to a face of the bounds are not served) then serves
+the least certain source or explores what is unobserved, until every source is precise and the
+whole space observed, or the time limit. Success: every true source has a fitted estimate within
 ``success_m`` (Hungarian matching per isotope).
 
 Seeding: trial ``i``: start ``SeedSequence([seed, i, 7])``, camera ``[seed, i, 8]``.
@@ -21,7 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gamma_loc.estimation.apsl import FitConfig, fit_sources
+from gamma_loc.estimation.apsl import FitConfig, FittedSource, fit_sources
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope
 from gamma_loc.geometry import pose_from_xyz_rpy
@@ -31,9 +34,13 @@ from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.pipeline import resolve_window
 from gamma_loc.imaging.world_cones import WorldCones, cones_from_buffer, cones_with_pose
+from gamma_loc.planning.dwells import DwellObservation
 from gamma_loc.planning.environment import Environment
-from gamma_loc.planning.multi.coverage import CoverageMap
-from gamma_loc.planning.multi.planner import MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.planning.factory import PlannerSettings, make_mission
+from gamma_loc.planning.loop import Sensed, run_mission
+from gamma_loc.planning.multi.mission import CoverageSettings, MultiMission, MultiMissionConfig
+from gamma_loc.planning.multi.planner import MultiSourceConfig
+from gamma_loc.planning.protocol import Decision
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.paths import MotionPlan
 from gamma_loc.sim.robot import StraightLineRobot
@@ -47,7 +54,7 @@ log_ = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class SearchSettings:
+class MultiCampaignSettings:
     scenario: str = DEFAULT_SCENARIO
     seed: int = 0
     time_limit_s: float = 3600.0
@@ -72,11 +79,13 @@ class SearchSettings:
 
 @dataclass(frozen=True)
 class SearchTask:
-    settings: SearchSettings
+    settings: MultiCampaignSettings
     trial: int
 
 
-def random_start(settings: SearchSettings, bounds, sources, trial: int, planar: bool, z0: float):
+def random_start(
+    settings: MultiCampaignSettings, bounds, sources, trial: int, planar: bool, z0: float
+):
     rng = np.random.default_rng(seed_sequence(settings.seed, trial, 7))
     lo = bounds[0] + settings.start_margin_m
     hi = bounds[1] - settings.start_margin_m
@@ -93,7 +102,7 @@ def random_start(settings: SearchSettings, bounds, sources, trial: int, planar: 
 class _Recorder:
     """Camera + per-isotope world cones + trajectory of one mission."""
 
-    def __init__(self, world, isotopes, settings: SearchSettings, rng) -> None:
+    def __init__(self, world, isotopes, settings: MultiCampaignSettings, rng) -> None:
         self.camera = CameraSimulator(world, rng)
         self.settings = settings
         self.windows = {iso: resolve_window(iso, settings.imaging) for iso in isotopes}
@@ -119,8 +128,9 @@ class _Recorder:
         self.trajectory.append(Trajectory.from_poses([pose], [elapsed]))
         return elapsed
 
-    def drive(self, plan: MotionPlan) -> None:
-        """Record while following ``plan`` (free-moving), events posed from odometry."""
+    def drive(self, plan: MotionPlan) -> Trajectory:
+        """Record while following ``plan`` (free-moving), events posed from odometry; returns
+        the camera's path."""
         s = self.settings
         times, base = plan.odometry(s.odometry_hz)
         buffer = PoseBuffer(max_gap_s=1.0)
@@ -134,7 +144,9 @@ class _Recorder:
                 wc, _ = cones_from_buffer(c, buffer)
                 self.cones[iso].append(wc)
             t += dt
-        self.trajectory.append(Trajectory.from_buffer(buffer, [(plan.t0, plan.t_end)], 0.25))
+        path = Trajectory.from_buffer(buffer, [(plan.t0, plan.t_end)], 0.25)
+        self.trajectory.append(path)
+        return path
 
     def data(self, iso: str) -> ListModeData:
         traj = Trajectory.concatenate(self.trajectory)
@@ -144,129 +156,94 @@ class _Recorder:
         )
 
 
-def run_search_trial(task: SearchTask) -> dict:
-    t_wall = time.perf_counter()
-    c0 = time.process_time()
-    s = task.settings
-    scen = load_scenario(find_scenario(s.scenario))
-    world = scen.world()
-    bounds = scen.bounds
-    truth = [
-        (src.isotope.name, src.position.copy(), src.activity_bq / 3.7e4) for src in scen.sources
-    ]
-    isotopes = list(dict.fromkeys(t[0] for t in truth))
-    planar = bool(scen.robot.planar) if scen.robot is not None else False
-    speed = scen.robot.speed if scen.robot is not None else 0.5
-    z0 = scen.robot.start[2] if scen.robot is not None else bounds[0, 2] + 1.0
-    start = random_start(s, bounds, [t[1] for t in truth], task.trial, planar, z0)
-    mount = pose_from_xyz_rpy(scen.camera_mount)
-    env = Environment.from_bounds(bounds, [(o.min, o.max) for o in scen.obstacles])
-    pcfg = MultiSourceConfig(
-        **{**s.planner.__dict__, "time_limit_s": s.time_limit_s, "planar": planar}
-    )
-    planner = MultiSourcePlanner(pcfg, env)
-    robot = StraightLineRobot(start, speed=speed, planar=planar)
-    rec = _Recorder(
-        world, isotopes, s, np.random.default_rng(seed_sequence(s.seed, task.trial, 8))
-    )
-    coverage = CoverageMap(bounds, s.coverage_cell_m, s.explore_activity_uci, s.explore_min_cones)
+class SearchSensor:
+    """The campaign's sensor for :func:`gamma_loc.planning.loop.run_mission`: the Monte Carlo
+    camera (standing, or recording while the robot drives) and, after every dwell or leg, the
+    APSL fit of each isotope over all events so far, warm-started from the previous fit."""
 
-    t = 0.0
-    distance = 0.0
-    dwell_s = 0.0
-    positions: list[np.ndarray] = []
-    durations: list[float] = []
-    fits: dict[str, list] = {iso: [] for iso in isotopes}
-    sources = []
-    log = []
-    fit_cpu = 0.0
-    # the first look: a dwell where the robot starts (also free-moving: it must start somewhere)
-    pose = robot.pose() @ mount
-    d = rec.dwell(pose, t)
-    t += d
-    dwell_s += d
-    positions.append(pose[:3, 3].copy())
-    durations.append(d)
-    decision = None
-    while True:
+    def __init__(self, recorder: _Recorder, bounds, isotopes, mount, speed: float) -> None:
+        self.recorder = recorder
+        self.settings = recorder.settings
+        self.bounds = bounds
+        self.isotopes = list(isotopes)
+        self.mount = mount
+        self.speed = speed
+        self.fits: dict[str, list[FittedSource]] = {iso: [] for iso in self.isotopes}
+        self.fit_cpu_s = 0.0
+
+    def dwell(self, camera_pose: np.ndarray, start: float) -> Sensed:
+        d = self.recorder.dwell(camera_pose, start)
+        obs = DwellObservation(
+            camera_pose[:3, 3].copy(), start, start + d, 0, rotation=camera_pose[:3, :3].copy()
+        )
+        return obs, self.fit()
+
+    def travel(self, robot: StraightLineRobot, base_goal: np.ndarray, start: float) -> Sensed:
+        """Free-moving: record while driving to ``base_goal`` (a leg takes at least
+        ``free_segment_min_s``); the leg is one dwell with its recorded path."""
+        leg = float(np.linalg.norm(base_goal - robot.position))
+        if leg <= 1e-6:
+            robot.drive_to(base_goal)
+            return self.dwell(robot.pose() @ self.mount, start)
+        leg_s = max(leg / self.speed, self.settings.free_segment_min_s)
+        plan = MotionPlan(
+            [robot.position, base_goal],
+            max(leg / leg_s, 1e-3),
+            self.mount,
+            t0=start,
+            initial_yaw=robot.yaw,
+        )
+        path = self.recorder.drive(plan)
+        robot.drive_to(base_goal)
+        pose = robot.pose() @ self.mount
+        obs = DwellObservation(
+            pose[:3, 3].copy(), plan.t0, plan.t_end, 0, rotation=pose[:3, :3].copy(), path=path
+        )
+        return obs, self.fit()
+
+    def fit(self) -> list[SourceEstimate]:
+        """Every isotope's fitted sources, as rows of the source table."""
         f0 = time.process_time()
-        sources = []
-        for iso in isotopes:
-            data = rec.data(iso)
-            prev = np.array([x.position for x in fits[iso]]).reshape(-1, 3)
+        table = []
+        for iso in self.isotopes:
+            prev = np.array([x.position for x in self.fits[iso]]).reshape(-1, 3)
             res = fit_sources(
-                data, bounds, s.fit, isotope=iso, initial=prev if len(prev) else None
+                self.recorder.data(iso),
+                self.bounds,
+                self.settings.fit,
+                isotope=iso,
+                initial=prev if len(prev) else None,
             )
-            fits[iso] = res.sources
-            sources += res.sources
-        coverage.update(Trajectory.concatenate(rec.trajectory), rec.data(isotopes[0]).response)
-        fit_cpu += time.process_time() - f0
-        cam_pos = (robot.pose() @ mount)[:3, 3]
-        decision = planner.decide(
-            cam_pos, sources, np.array(positions), np.array(durations), coverage, t
-        )
-        log.append(
-            {
-                "t": round(t, 2),
-                "position": [round(float(v), 3) for v in cam_pos],
-                "sources": [
-                    [round(float(v), 3) for v in x.position]
-                    + [round(x.activity_uci, 1), round(x.position_sigma_m, 4)]
-                    for x in sources
-                ],
-                "observed": round(coverage.observed_fraction, 4),
-                "decision": decision.reason,
-            }
-        )
-        log_.info("trial %d: %s", task.trial, log[-1])
-        if decision.stop:
-            break
-        goal = np.asarray(decision.goal, dtype=float) - mount[:3, 3]
-        leg = float(np.linalg.norm(goal - robot.position))
-        if s.free_moving:
-            leg_s = max(leg / speed, s.free_segment_min_s)
-            plan = (
-                MotionPlan(
-                    [robot.position, goal],
-                    max(leg / leg_s, 1e-3),
-                    mount,
-                    t0=t,
-                    initial_yaw=robot.yaw,
-                )
-                if leg > 1e-6
-                else None
-            )
-            if plan is None:
-                d = rec.dwell(robot.pose() @ mount, t)
-                t += d
-            else:
-                rec.drive(plan)
-                t = plan.t_end
-            robot.drive_to(goal)
-            distance += leg
-            positions.append((robot.pose() @ mount)[:3, 3].copy())
-            durations.append(max(leg_s, 1e-3))
-        else:
-            t += robot.drive_to(goal)
-            distance += leg
-            pose = robot.pose() @ mount
-            d = rec.dwell(pose, t)
-            t += d
-            dwell_s += d
-            positions.append(pose[:3, 3].copy())
-            durations.append(d)
+            self.fits[iso] = res.sources
+            table += [x.as_estimate() for x in res.sources]
+        self.fit_cpu_s += time.process_time() - f0
+        return table
 
-    errors = []
-    est_rows = []
-    for iso in isotopes:
+
+def _log_row(mission: MultiMission, decision: Decision) -> dict:
+    return {
+        "t": round(mission.state.elapsed_s, 2),
+        "position": [round(float(v), 3) for v in mission.dwells[-1].position],
+        "sources": [
+            [round(float(v), 3) for v in x.position]
+            + [round(x.activity_uci, 1), round(x.spread_m, 4)]
+            for x in mission.estimates
+        ],
+        "observed": round(mission.coverage.observed_fraction, 4),
+        "decision": str(decision.reason),
+    }
+
+
+def _source_rows(truth, fits: dict[str, list[FittedSource]]) -> list[dict]:
+    """Each true source matched (Hungarian, per isotope) to a fitted one."""
+    rows = []
+    for iso, est in fits.items():
         idx = [i for i, tr in enumerate(truth) if tr[0] == iso]
         tpos = np.array([truth[i][1] for i in idx])
-        est = fits[iso]
         for m in match_isotope(tpos, np.array([e.position for e in est]).reshape(-1, 3)):
             i = idx[m.truth_index]
             e = None if m.estimate_index is None else est[m.estimate_index]
-            errors.append(m.error_m)
-            est_rows.append(
+            rows.append(
                 {
                     "isotope": iso,
                     "truth": [float(v) for v in truth[i][1]],
@@ -277,24 +254,75 @@ def run_search_trial(task: SearchTask) -> dict:
                     "position_sigma_m": None if e is None else e.position_sigma_m,
                 }
             )
-    found_all = all(e is not None and e <= s.success_m for e in errors)
+    return rows
+
+
+def search_mission(
+    s: MultiCampaignSettings, scen, planar: bool, isotope: str, response
+) -> MultiMission:
+    """The multi-source mission core of a trial, as ``fim_planner`` (strategy multi) makes it."""
+    bounds = scen.bounds
+    env = Environment.from_bounds(bounds, [(o.min, o.max) for o in scen.obstacles])
+    planner = MultiSourceConfig(
+        **{**s.planner.__dict__, "time_limit_s": s.time_limit_s, "planar": planar}
+    )
+    coverage = CoverageSettings(s.coverage_cell_m, s.explore_activity_uci, s.explore_min_cones)
+    config = MultiMissionConfig(planner, env, bounds, coverage, isotope=isotope)
+    mission = make_mission("multi", PlannerSettings(multi=config), response)
+    assert isinstance(mission, MultiMission)
+    return mission
+
+
+def run_search_trial(task: SearchTask) -> dict:
+    t_wall = time.perf_counter()
+    c0 = time.process_time()
+    s = task.settings
+    scen = load_scenario(find_scenario(s.scenario))
+    bounds = scen.bounds
+    truth = [
+        (src.isotope.name, src.position.copy(), src.activity_bq / 3.7e4) for src in scen.sources
+    ]
+    isotopes = list(dict.fromkeys(t[0] for t in truth))
+    planar = bool(scen.robot.planar) if scen.robot is not None else False
+    speed = scen.robot.speed if scen.robot is not None else 0.5
+    z0 = scen.robot.start[2] if scen.robot is not None else bounds[0, 2] + 1.0
+    start = random_start(s, bounds, [t[1] for t in truth], task.trial, planar, z0)
+    mount = pose_from_xyz_rpy(scen.camera_mount)
+    rng = np.random.default_rng(seed_sequence(s.seed, task.trial, 8))
+    recorder = _Recorder(scen.world(), isotopes, s, rng)
+    sensor = SearchSensor(recorder, bounds, isotopes, mount, speed)
+    response = calibrate_response(isotopes[0], s.imaging, s.model)
+    mission = search_mission(s, scen, planar, isotopes[0], response)
+    log: list[dict] = []
+
+    def on_dwell(m, decision) -> None:
+        log.append(_log_row(m, decision))
+        log_.info("trial %d: %s", task.trial, log[-1])
+
+    robot = StraightLineRobot(start, speed=speed, planar=planar)
+    result = run_mission(
+        mission, robot, sensor, mount, on_dwell=on_dwell, record_while_driving=s.free_moving
+    )
+    rows = _source_rows(truth, sensor.fits)
+    found_all = all(r["error_m"] is not None and r["error_m"] <= s.success_m for r in rows)
+    st = mission.state
     return {
         "trial": task.trial,
         "free_moving": s.free_moving,
         "start": [float(v) for v in start],
-        "stop_reason": decision.reason if decision is not None else "",
+        "stop_reason": result.stop_reason,
         "success": bool(found_all),
-        "sources": est_rows,
-        "fitted_k": int(len(sources)),
-        "waypoints": len(positions),
-        "mission_s": t,
-        "dwell_s": dwell_s,
-        "distance_m": distance,
-        "observed_fraction": coverage.observed_fraction,
-        "fit_cpu_s": fit_cpu,
+        "sources": rows,
+        "fitted_k": len(mission.estimates),
+        "waypoints": st.waypoints,
+        "mission_s": result.end_time,
+        "dwell_s": sum(d.duration for d in mission.dwells if d.path is None),
+        "distance_m": st.distance_m,
+        "observed_fraction": mission.coverage.observed_fraction,
+        "fit_cpu_s": sensor.fit_cpu_s,
         "cpu_s": time.process_time() - c0,
         "wall_s": time.perf_counter() - t_wall,
-        "trajectory": [[round(float(v), 3) for v in p] for p in positions],
+        "trajectory": [[round(float(v), 3) for v in p] for p in result.waypoints],
         "log": log,
     }
 
@@ -306,8 +334,8 @@ def _ms(values) -> tuple[float | None, float | None]:
     return float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
 
 
-def summarize(records: list[dict], settings: SearchSettings | None = None) -> dict:
-    s = settings or SearchSettings()
+def summarize(records: list[dict], settings: MultiCampaignSettings | None = None) -> dict:
+    s = settings or MultiCampaignSettings()
     n = len(records)
     ok = [r for r in records if r["success"]]
     errs = [src["error_m"] for r in records for src in r["sources"]]

@@ -8,9 +8,10 @@ It runs the same core code as the node graph (``camera_driver`` -> ``mlem_imager
   camera dwells, one MLEM at the end: ``image_cones``), for one energy window per isotope;
 - the map is :class:`gamma_loc.mapping.RadiationMap` (Algorithm 1), its sources come from
   ``RadiationMap.sources`` with the mapper node's defaults;
-- the planner's inputs are built as ``fim_planner`` builds them: the peak direction of a dwell is
-  the imager's refined image peak turned into the map frame, the estimate is the most confident
-  source of the targeted isotope.
+- the planner's inputs are built as ``fim_planner`` builds them
+  (:func:`gamma_loc.planning.dwells.observation_of`: the peak direction of a dwell is the
+  imager's refined image peak turned into the map frame), and the source table is the map's
+  estimates of the targeted isotope, most confident first.
 
 Dwell length ("the robot dwelled at each waypoint until the number of photons necessary for
 sufficient resolution of source direction had been observed", paper III-C): the camera records in
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.cones import ConeSet, Selection, build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.dwell import DwellImage
@@ -35,9 +37,8 @@ from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import concat, event_slices
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
-from gamma_loc.mapping.occupancy.sources import SourceEstimate as MapSource
 from gamma_loc.mapping.occupancy.sources import extract_sources
-from gamma_loc.planning.mission import DwellObservation, SourceEstimate
+from gamma_loc.planning.dwells import DwellObservation, observation_of
 from gamma_loc.sim.camera import CameraSimulator
 from gamma_loc.sim.world import World
 
@@ -65,27 +66,11 @@ def cone_candidates(hits: np.ndarray, window: EnergyWindow, config: ImagingConfi
     return int(np.count_nonzero(ok & multi & window.contains(e_tot)))
 
 
-def peak_direction(dwell: DwellImage) -> np.ndarray | None:
-    """Map-frame unit vector of a dwell's strongest peak (``fim_planner``'s rule): the imager's
-    refined peak when the record carries it, else the image's largest pixel."""
-    pose = np.asarray(dwell.camera_pose, dtype=float)
-    extra = dwell.extra or {}
-    if "peak_azimuth_deg" in extra and "peak_elevation_deg" in extra:
-        az = math.radians(extra["peak_azimuth_deg"])
-        el = math.radians(extra["peak_elevation_deg"])
-        d = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-        return pose[:3, :3] @ d
-    img = np.asarray(dwell.image, dtype=np.float64)
-    if img.size == 0 or not np.isfinite(img).all() or img.max() <= 0:
-        return None
-    return pose[:3, :3] @ SkyGrid.for_image(img).directions[int(np.argmax(img))]
-
-
 def _default_threshold() -> float:
     return float(inspect.signature(extract_sources).parameters["threshold"].default)
 
 
-def cropped_sources(grid: VoxelGrid, **kwargs) -> list[MapSource]:
+def cropped_sources(grid: VoxelGrid, **kwargs) -> list[SourceEstimate]:
     """``extract_sources(grid, **kwargs)`` computed on the bounding box of the voxels above the
     threshold (plus one voxel), which holds every component whole: the same estimates, without
     labelling millions of empty voxels twice per dwell (test_eval_sensor checks the equality)."""
@@ -220,7 +205,7 @@ class ActiveSensor:
 
     def dwell(
         self, camera_pose: np.ndarray, start: float
-    ) -> tuple[DwellObservation, SourceEstimate | None]:
+    ) -> tuple[DwellObservation, list[SourceEstimate]]:
         m = self.mapping
         window = m.windows[self.isotope]
         pol = self.policy
@@ -250,19 +235,9 @@ class ActiveSensor:
         cone_set = ConeSet.concatenate(parts)
         res = m.image(self.isotope, cone_set, sel)
         d = m.map_dwell({self.isotope: res}, camera_pose, start, t)[self.isotope]
-        obs = DwellObservation(
-            position=d.camera_position.copy(),
-            start=start,
-            end=t,
-            counts=int(d.counts),
-            peak_direction=peak_direction(d),
-            imaged_events=int(d.imaged_events),
-        )
+        obs = observation_of(d)
         found = m.sources(self.isotope)
-        est = None
-        if found:
-            best = found[0]
-            est = SourceEstimate(best.position.copy(), float(best.spread_m), best.isotope)
+        best = found[0] if found else None
         self.log.append(
             DwellRecord(
                 obs.position,
@@ -271,8 +246,8 @@ class ActiveSensor:
                 obs.counts,
                 obs.imaged_events,
                 obs.peak_direction,
-                None if est is None else est.position,
-                math.inf if est is None else est.spread_m,
+                None if best is None else best.position,
+                math.inf if best is None else float(best.spread_m),
             )
         )
-        return obs, est
+        return obs, found

@@ -87,7 +87,7 @@ def oracle_trajectory(
         counts = int(round(q0 * dt / r2))
         imaged = int(round(imaged_rate * dt / r2))
         mission.add_dwell(DwellObservation(p.copy(), t, t + dt, counts, s - p, imaged))
-        mission.set_estimate(truth)
+        mission.set_estimates([truth])
         t += dt
         decision = mission.decide(t, p)
         if decision.stop or mission.state.distance_m >= max_path_m:

@@ -1,10 +1,11 @@
-"""The active-localization mission as a pure state machine (no ROS, no clock of its own).
+"""The single-source mission (the paper's planner) behind the mission-core protocol.
 
-The caller feeds it what the rest of the system produced and asks for the next move:
+The caller feeds it what the rest of the system produced and asks for the next move
+(:mod:`gamma_loc.planning.protocol`)::
 
     mission = Mission(config)
     mission.add_dwell(DwellObservation(...))      # after each dwell (imager output)
-    mission.set_estimate(SourceEstimate(...))     # after each map update (mapper output), or None
+    mission.set_estimates([SourceEstimate(...)])  # the source table; the first row is aimed at
     decision = mission.decide(now, position)      # -> a goal, or a stop with its reason
 
 The ``fim_planner`` node drives it from DDS messages; an in-process loop (``planning.loop``) drives
@@ -15,32 +16,40 @@ it bootstraps from the image peaks: with two or more peak rays that intersect we
 their least-squares intersection, otherwise at a point along the latest peak ray (half-way to the
 bounds, by default). With no peak at all yet it aims at the environment's centre.
 
-Stopping: the estimate's spread (defined once, in ``gamma_loc.mapping``; the caller passes the
-value) below ``stop_spread_m`` -> "converged", provided the dwells' bearing geometry can support
-such an estimate (``Mission.converged``: a guard against a tight ghost component seen from one
-side); mission time (dwells and travel) past
-``time_limit_s`` -> "time_limit"; ``max_waypoints`` dwells -> "max_waypoints"; no feasible
-waypoint at any step size down to ``min_step_m`` -> "no_feasible_waypoint".
+Stopping (:class:`~gamma_loc.planning.stop.StopReason`): the estimate's spread (defined once, in
+``gamma_loc.estimation.table``) below ``stop_spread_m`` -> ``CONVERGED``, provided the dwells'
+bearing geometry can support such an estimate (``Mission.converged``: a guard against a tight
+ghost component seen from one side); mission time (dwells and travel) past ``time_limit_s`` ->
+``TIME_LIMIT``; ``max_waypoints`` dwells -> ``MAX_WAYPOINTS``; no feasible waypoint at any step
+size down to ``min_step_m`` -> ``NO_WAYPOINT``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.planning.dwells import DwellObservation
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import accumulated_fims, fim_range
-from gamma_loc.planning.search import Candidate, SearchProblem, SearchSettings, search_heading
-from gamma_loc.planning.steps import AdaptiveStep, FixedStep, StepChoice
+from gamma_loc.planning.protocol import Decision, MissionBase, MissionProgress
+from gamma_loc.planning.search import SearchProblem, SearchSettings, search_heading
+from gamma_loc.planning.steps import AdaptiveStep, FixedStep
+from gamma_loc.planning.stop import StopReason
 
-STOP_CONVERGED = "converged"
-STOP_TIME_LIMIT = "time_limit"
-STOP_MAX_WAYPOINTS = "max_waypoints"
-STOP_NO_WAYPOINT = "no_feasible_waypoint"
-STOP_REASONS = (STOP_CONVERGED, STOP_TIME_LIMIT, STOP_MAX_WAYPOINTS, STOP_NO_WAYPOINT)
+__all__ = [
+    "Decision",
+    "DwellObservation",
+    "Mission",
+    "MissionConfig",
+    "MissionState",
+    "SourceEstimate",
+    "triangulate",
+]
 
 TARGET_MAP = "map"  # the mapper's 3D estimate
 TARGET_TRIANGULATED = "triangulated"  # least-squares intersection of image peak rays
@@ -48,22 +57,6 @@ TARGET_RAY = "peak_ray"  # a point along the latest image peak ray
 TARGET_CENTRE = "centre"  # nothing seen yet
 
 _MIN_RAY_ANGLE_RAD = math.radians(5.0)  # peak rays closer than this do not triangulate
-
-
-@dataclass(frozen=True)
-class DwellObservation:
-    """What the planner needs from one dwell."""
-
-    position: np.ndarray  # (3,) camera position in map, metres
-    start: float  # s
-    end: float  # s
-    counts: int  # events in the isotope window (for the online Q0 estimate)
-    peak_direction: np.ndarray | None = None  # (3,) unit vector in map: strongest image peak
-    imaged_events: int = 0
-
-    @property
-    def duration(self) -> float:
-        return max(0.0, self.end - self.start)
 
 
 @dataclass(frozen=True)
@@ -106,128 +99,73 @@ class MissionConfig:
         return float(12.0 / np.mean(self.environment.extent**2))
 
 
-@dataclass(frozen=True)
-class Decision:
-    stop: bool
-    reason: str  # stop reason, or the target kind for a goal
-    goal: np.ndarray | None = None
-    target: np.ndarray | None = None
-    step: StepChoice | None = None
-    candidate: Candidate | None = None
-    q0: float = math.nan
-
-
 @dataclass
-class MissionState:
-    waypoints: int = 0  # dwells made
-    dwell_s: float = 0.0
-    distance_m: float = 0.0  # straight lines between dwell positions
-    elapsed_s: float = 0.0
-    spread_m: float = math.inf
+class MissionState(MissionProgress):
+    spread_m: float = math.inf  # spread of the targeted estimate
     geometry_sd_m: float = math.inf  # bearing CRLB of the dwells about the target (m)
-    decisions: int = 0
-    target_kind: str = ""
-    stopped: bool = False
-    stop_reason: str = ""
-
-    def as_dict(self) -> dict[str, float | int | str | bool]:
-        return dict(self.__dict__)
 
 
-class Mission:
-    """One localization mission; see the module docstring."""
+class Mission(MissionBase):
+    """One single-source localization mission; see the module docstring."""
+
+    strategy = "single"
+    every_dwell_is_data = False
 
     def __init__(self, config: MissionConfig, start_time: float | None = None) -> None:
+        super().__init__(MissionState(), start_time)
         self.config = config
-        self.dwells: list[DwellObservation] = []
-        self.estimate: SourceEstimate | None = None
-        self.decisions: list[Decision] = []
-        self.state = MissionState()
-        self._start_time = start_time
+        self.state: MissionState
+        self.estimate: SourceEstimate | None = None  # the row aimed at
         self._height: float | None = None
         self._decision_offset = 0  # decisions made before a restore (eq. 14-15's t goes on)
 
-    @classmethod
-    def restore(
-        cls,
-        config: MissionConfig,
-        dwells: list[DwellObservation],
-        decisions_made: int,
-        start_time: float | None,
-        stop_reason: str = "",
-    ) -> Mission:
-        """A mission rebuilt from its saved history (the node's restart)."""
-        m = cls(config, start_time=start_time)
-        for d in dwells:
-            m.add_dwell(d)
-        m._decision_offset = int(decisions_made)
-        m.state.decisions = int(decisions_made)
-        if stop_reason:
-            m._stop(stop_reason)
-        return m
-
-    @property
-    def start_time(self) -> float | None:
-        return self._start_time
+    def _restored_decisions(self, count: int) -> None:
+        self._decision_offset = count
 
     @property
     def decision_index(self) -> int:
         """t of eq. 14-15: decisions made so far (goals, not stops)."""
         return self._decision_offset + sum(1 for d in self.decisions if not d.stop)
 
-    @property
-    def last_goal_decision(self) -> Decision | None:
-        return next((d for d in reversed(self.decisions) if not d.stop), None)
-
     # --- inputs ---
 
     def add_dwell(self, obs: DwellObservation) -> None:
-        pos = np.asarray(obs.position, dtype=float)
-        if pos.shape != (3,) or not np.isfinite(pos).all():
-            raise ValueError(f"dwell position must be 3 finite numbers, got {obs.position}")
-        if self._start_time is None:
-            self._start_time = obs.start
-        if self.dwells:
-            self.state.distance_m += float(np.linalg.norm(pos - self.dwells[-1].position))
+        super().add_dwell(obs)
         if self._height is None:
-            self._height = float(pos[2])
-        self.dwells.append(obs)
-        self.state.waypoints = len(self.dwells)
-        self.state.dwell_s += obs.duration
-        self.state.elapsed_s = max(self.state.elapsed_s, obs.end - self._start_time)
+            self._height = float(obs.position[2])
 
-    def set_estimate(self, estimate: SourceEstimate | None) -> None:
-        self.estimate = estimate
-        self.state.spread_m = math.inf if estimate is None else float(estimate.spread_m)
+    def set_estimates(self, estimates: Sequence[SourceEstimate]) -> None:
+        """The source table (most confident first): the first row is the estimate aimed at."""
+        super().set_estimates(estimates)
+        self.estimate = self.estimates[0] if self.estimates else None
+        est = self.estimate
+        self.state.spread_m = math.inf if est is None else float(est.spread_m)
 
     # --- the decision ---
 
-    def decide(self, now: float, position: np.ndarray) -> Decision:
-        """Stop (with a reason) or the next waypoint from ``position`` at time ``now``."""
+    def decide(self, now: float, camera_position: np.ndarray) -> Decision:
+        """Stop (with a reason) or the next waypoint from ``camera_position`` at ``now``."""
         if self.state.stopped:
             return self.decisions[-1]
-        if self._start_time is None:
-            self._start_time = now
-        self.state.elapsed_s = max(self.state.elapsed_s, now - self._start_time)
+        self._advance_clock(now)
         cfg = self.config
         target, kind = self.target()
-        positions = np.array([d.position for d in self.dwells]).reshape(-1, 3)
-        sigma_b = cfg.sigma_b
         self.state.geometry_sd_m = self.geometry_sd(target)
         if self.converged():
-            return self._stop(STOP_CONVERGED)
+            return self._stop(StopReason.CONVERGED)
         if self.state.elapsed_s >= cfg.time_limit_s:
-            return self._stop(STOP_TIME_LIMIT)
+            return self._stop(StopReason.TIME_LIMIT)
         if self.state.waypoints >= cfg.max_waypoints:
-            return self._stop(STOP_MAX_WAYPOINTS)
+            return self._stop(StopReason.MAX_WAYPOINTS)
 
-        p = np.asarray(position, dtype=float)
+        p = np.asarray(camera_position, dtype=float)
         if cfg.planar and self._height is not None:
             p = np.array([p[0], p[1], self._height])
+        positions = np.array([d.position for d in self.dwells]).reshape(-1, 3)
         q0 = self.q0_estimate(target)
         q0_dt = q0 * np.array([d.duration for d in self.dwells])
         info_r, info_b = accumulated_fims(
-            positions, target, q0_dt, sigma_b, bearing_prior=cfg.bearing_prior
+            positions, target, q0_dt, cfg.sigma_b, bearing_prior=cfg.bearing_prior
         )
         step = cfg.step.choose(
             self.decision_index, self.step_range_information(target, q0, info_r), info_b
@@ -249,19 +187,41 @@ class Mission:
             candidate = search_heading(problem, size, cfg.search)
             size /= 2
         if candidate is None:
-            return self._stop(STOP_NO_WAYPOINT)
-        decision = Decision(False, kind, candidate.goal, target, step, candidate, q0)
-        self.decisions.append(decision)
+            return self._stop(StopReason.NO_WAYPOINT)
+        decision = Decision(
+            False, kind, candidate.goal, target, step, candidate, q0, step_m=step.step_m
+        )
+        self._goal(decision)
         self.state.decisions = self.decision_index
-        self.state.target_kind = kind
         return decision
 
-    def _stop(self, reason: str) -> Decision:
-        decision = Decision(True, reason)
-        self.decisions.append(decision)
-        self.state.stopped = True
-        self.state.stop_reason = reason
-        return decision
+    # --- reporting ---
+
+    def state_values(self) -> dict[str, str]:
+        values = super().state_values()
+        last = self.last_goal_decision
+        step = None if last is None else last.step
+        values.update(
+            spread_m=repr(float(self.state.spread_m)),
+            geometry_sd_m=repr(float(self.state.geometry_sd_m)),
+            d_range_m=repr(float(step.d_range_m) if step else math.nan),
+            d_bearing_m=repr(float(step.d_bearing_m) if step else math.nan),
+            q0=repr(float(last.q0) if last is not None else math.nan),
+        )
+        return values
+
+    def _stop_detail(self) -> str:
+        st = self.state
+        return f"{st.dwell_s:.0f} s dwelling, {st.distance_m:.2f} m, spread {st.spread_m:.3f} m"
+
+    def _goal_detail(self, decision: Decision) -> str:
+        spread = f"spread {self.state.spread_m:.3f} m"
+        return f"step {decision.step_m:.2f} m, target {decision.reason}, {spread}"
+
+    def summary(self) -> str:
+        cfg = self.config
+        mode = "fixed" if isinstance(cfg.step, FixedStep) else "adaptive"
+        return f"{mode} steps, stop at spread < {cfg.stop_spread_m} m or {cfg.time_limit_s:.0f} s"
 
     # --- pieces, public so that nodes and tests can show them ---
 

@@ -29,7 +29,7 @@ def _mission() -> Mission:
         u = _SOURCE - p
         mission.add_dwell(DwellObservation(p.copy(), 40.0 * k, 40.0 * k + 30.0, 500, u))
         p = np.clip(p + rng.normal(0, 0.7, 3) + 0.1 * u, 0.5, 14.5)
-    mission.set_estimate(SourceEstimate(_SOURCE + 0.1, 0.4))
+    mission.set_estimates([SourceEstimate(_SOURCE + 0.1, 0.4)])
     return mission
 
 

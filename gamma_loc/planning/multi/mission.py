@@ -1,12 +1,15 @@
-"""A multi-source mission without ROS: the dwells so far, what they observed, the next decision.
+"""The multi-source mission behind the mission-core protocol (strategy ``multi``).
 
-``fim_planner`` with ``strategy: multi`` is a thin shell around :class:`MultiMission`, as the
-campaign (:mod:`gamma_loc.eval.beyond_active`) is around :class:`MultiSourcePlanner`: dwells
-(camera pose, start, end) come in, the mapper's fitted sources are handed to :meth:`decide`,
-which updates the coverage of the space from the dwells (sensitivity of the camera along them,
-:class:`CoverageMap`) and asks the planner to serve the least certain source, explore, or stop.
-A free-moving imager's slices are dwells too: the robot then never stops, and every slice is a
-new decision. The history round-trips through JSON for crash-safe restarts.
+Dwells come in (:class:`~gamma_loc.planning.dwells.DwellObservation`, with the camera's
+orientation: the coverage depends on it), the source table is handed over with
+``set_estimates``, and :meth:`MultiMission.decide` updates the coverage of the space from the
+dwells (sensitivity of the camera along them, :class:`CoverageMap`) and asks the planner to serve
+the least certain source, explore, or stop. A free-moving imager's slices are dwells too: the
+robot then never stops, and every slice is data (``every_dwell_is_data``). ``fim_planner`` with
+``strategy: multi`` and the campaign :mod:`gamma_loc.eval.beyond_active` drive this same class.
+
+Sources pinned to a face of the bounds, and table rows without a fitted activity (an occupancy
+mapper's), are left out (:meth:`MultiMission.servable`).
 """
 
 from __future__ import annotations
@@ -16,11 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gamma_loc.estimation.apsl import FittedSource
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.multi.coverage import CoverageMap
-from gamma_loc.planning.multi.planner import MultiDecision, MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.planning.multi.planner import SERVE, MultiSourceConfig, MultiSourcePlanner
+from gamma_loc.planning.protocol import Decision, MissionBase, MissionProgress
 from gamma_loc.system_model.response import ResponseModel
 
 
@@ -31,145 +35,144 @@ class CoverageSettings:
     min_cones: float = 30.0  # ... would have given this many imaged events
 
 
+@dataclass(frozen=True)
+class MultiMissionConfig:
+    planner: MultiSourceConfig
+    environment: Environment  # where goals may go (bounds, obstacles, margin)
+    bounds: np.ndarray  # (2, 3): the space to observe
+    coverage: CoverageSettings = field(default_factory=CoverageSettings)
+    edge_m: float = 0.05  # a source closer than this to a face of the bounds is not served
+    isotope: str = "Cs-137"  # the response model's window: the sources' isotope
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bounds", np.asarray(self.bounds, dtype=float).reshape(2, 3))
+
+
 @dataclass
-class MultiState:
-    waypoints: int = 0
-    dwell_s: float = 0.0
-    distance_m: float = 0.0
-    elapsed_s: float = 0.0
-    decisions: int = 0
-    stop_reason: str = ""
+class MultiState(MissionProgress):
     observed_fraction: float = 0.0
     max_sigma_m: float = math.inf
     sources: int = 0  # served (inside the bounds)
     on_bounds: int = 0  # fitted on a face of the bounds: left out
-    last: MultiDecision | None = None
+
+
+class MultiMission(MissionBase):
+    """Serve every source, explore the unobserved; see the module docstring."""
+
+    strategy = "multi"
+    every_dwell_is_data = True
+
+    def __init__(self, config: MultiMissionConfig, response: ResponseModel | None = None) -> None:
+        super().__init__(MultiState())
+        self.config = config
+        self.state: MultiState
+        self.response = response  # the camera's response in the sources' window
+        self.planner = MultiSourcePlanner(config.planner, config.environment)
+        cs = config.coverage
+        self.coverage = CoverageMap(config.bounds, cs.cell_m, cs.activity_uci, cs.min_cones)
 
     @property
-    def stopped(self) -> bool:
-        return bool(self.stop_reason)
+    def ready(self) -> bool:
+        return self.response is not None
 
+    def set_response(self, response: ResponseModel) -> None:
+        self.response = response
 
-@dataclass
-class MultiMission:
-    config: MultiSourceConfig
-    environment: Environment  # where goals may go (bounds, obstacles, margin)
-    bounds: np.ndarray  # (2, 3): the space to observe
-    response: ResponseModel  # the camera's response in the window of the sources' isotope
-    coverage_settings: CoverageSettings = field(default_factory=CoverageSettings)
-    edge_m: float = 0.05  # a source closer than this to a face of the bounds is not served
-
-    def __post_init__(self) -> None:
-        self.bounds = np.asarray(self.bounds, dtype=float).reshape(2, 3)
-        self.planner = MultiSourcePlanner(self.config, self.environment)
-        cs = self.coverage_settings
-        self.coverage = CoverageMap(self.bounds, cs.cell_m, cs.activity_uci, cs.min_cones)
-        self.poses: list[np.ndarray] = []  # camera 4x4 per dwell
-        self.starts: list[float] = []
-        self.ends: list[float] = []
-        self.state = MultiState()
-
-    # --- inputs ----------------------------------------------------------------------------
-
-    def add_dwell(self, camera_pose: np.ndarray, start: float, end: float) -> None:
-        pose = np.asarray(camera_pose, dtype=float).reshape(4, 4)
-        if self.poses:
-            self.state.distance_m += float(np.linalg.norm(pose[:3, 3] - self.poses[-1][:3, 3]))
-        self.poses.append(pose.copy())
-        self.starts.append(float(start))
-        self.ends.append(float(end))
-        self.state.waypoints = len(self.poses)
-        self.state.dwell_s += max(0.0, float(end) - float(start))
+    def mission_time(self, clock_now: float) -> float:
+        """Mission time on the dwells' own clock (their stamps): the latest dwell's end."""
+        return max((d.end for d in self.dwells), default=float(clock_now))
 
     @property
     def durations(self) -> np.ndarray:
-        return np.maximum(np.asarray(self.ends) - np.asarray(self.starts), 1e-3)
+        return np.maximum(np.array([d.end - d.start for d in self.dwells]), 1e-3)
 
     @property
     def positions(self) -> np.ndarray:
-        return np.array([p[:3, 3] for p in self.poses]).reshape(-1, 3)
+        return np.array([d.position for d in self.dwells]).reshape(-1, 3)
 
-    # --- deciding --------------------------------------------------------------------------
+    def trajectory(self) -> Trajectory:
+        """The camera's path so far: each dwell's pose, or its recorded path when it moved."""
+        if all(d.path is None for d in self.dwells):
+            return Trajectory.from_poses([d.pose for d in self.dwells], self.durations)
+        parts = [
+            Trajectory.from_poses([d.pose], [dt]) if d.path is None else d.path
+            for d, dt in zip(self.dwells, self.durations, strict=True)
+        ]
+        return Trajectory.concatenate(parts)
 
-    def servable(self, sources: list[FittedSource]) -> list[FittedSource]:
+    def servable(self, sources: list[SourceEstimate]) -> list[SourceEstimate]:
         """The sources not pinned to the faces of the bounds. The fit keeps positions inside
         the bounds; a "source" on a face is what the model cannot explain elsewhere (found in
         the node-graph mission: weak sources on the walls that no waypoint could make precise,
         chased until the time limit), not one the robot can localize."""
-        lo, hi = self.bounds[0] + self.edge_m, self.bounds[1] - self.edge_m
+        bounds = self.config.bounds
+        lo, hi = bounds[0] + self.config.edge_m, bounds[1] - self.config.edge_m
         return [s for s in sources if np.all(s.position > lo) and np.all(s.position < hi)]
 
-    def decide(self, now: float, camera_position, sources: list[FittedSource]) -> MultiDecision:
-        """The next goal (camera position in map), or a stop; ``now`` on the dwells' clock.
-        Sources on the faces of the bounds are left out (:meth:`servable`)."""
+    def decide(self, now: float, camera_position: np.ndarray) -> Decision:
+        """The next goal (camera position in map), or a stop; ``now`` on the dwells' clock."""
         if self.state.stopped:
-            return self.state.last or MultiDecision(True, self.state.stop_reason)
-        if not self.poses:
+            return self.decisions[-1]
+        if not self.dwells:
             raise ValueError("no dwell yet: nothing to decide on")
-        self.state.elapsed_s = max(0.0, float(now) - self.starts[0])
-        traj = Trajectory.from_poses(self.poses, self.durations)
-        self.coverage.update(traj, self.response)
-        given = len(sources)
-        sources = self.servable(sources)
+        if self.response is None:
+            raise ValueError("no response model yet: nothing to decide with")
+        self._advance_clock(now)
+        self.coverage.update(self.trajectory(), self.response)
+        fitted = [s for s in self.estimates if math.isfinite(s.activity_uci)]
+        sources = self.servable(fitted)
+        st = self.state
         d = self.planner.decide(
             np.asarray(camera_position, dtype=float),
             sources,
             self.positions,
             self.durations,
             self.coverage,
-            self.state.elapsed_s,
+            st.elapsed_s,
         )
-        st = self.state
         st.decisions += 1
-        st.last = d
         st.sources = len(sources)
-        st.on_bounds = given - len(sources)
+        st.on_bounds = len(fitted) - len(sources)
         st.observed_fraction = self.coverage.observed_fraction
-        st.max_sigma_m = max((s.position_sigma_m for s in sources), default=math.inf)
+        st.max_sigma_m = max((s.spread_m for s in sources), default=math.inf)
         if d.stop:
-            st.stop_reason = d.reason
-        return d
+            return self._stop(d.reason)
+        return self._goal(d)
 
-    # --- persistence -----------------------------------------------------------------------
+    # --- reporting ---
 
-    def to_json(self) -> dict:
+    def state_values(self) -> dict[str, str]:
         st = self.state
-        return {
-            "strategy": "multi",
-            "poses": [p.tolist() for p in self.poses],
-            "starts": self.starts,
-            "ends": self.ends,
-            "decisions": st.decisions,
-            "stop_reason": st.stop_reason,
-        }
+        values = super().state_values()
+        values.update(
+            spread_m=repr(float(st.max_sigma_m)),
+            sources=str(st.sources),
+            sources_on_bounds=str(st.on_bounds),
+            observed_fraction=repr(float(st.observed_fraction)),
+        )
+        return values
 
-    def restore(self, data: dict) -> None:
-        """Dwells and stop reason of :meth:`to_json` (the planner's hysteresis starts afresh)."""
-        if data.get("strategy") != "multi":
-            raise ValueError("not a multi-source mission history")
-        poses, starts, ends = data["poses"], data["starts"], data["ends"]
-        if not (len(poses) == len(starts) == len(ends)):
-            raise ValueError("poses, starts and ends differ in length")
-        for p, a, b in zip(poses, starts, ends, strict=True):
-            self.add_dwell(np.asarray(p, dtype=float), float(a), float(b))
-        self.state.decisions = int(data.get("decisions", 0))
-        self.state.stop_reason = str(data.get("stop_reason", ""))
+    def _sources_text(self) -> str:
+        st = self.state
+        bounds = f" + {st.on_bounds} on the bounds, left out" if st.on_bounds else ""
+        return f"{st.sources} source(s){bounds}, observed {st.observed_fraction:.2f}"
 
+    def _stop_detail(self) -> str:
+        return f"{self._sources_text()}, largest sigma {self.state.max_sigma_m:.3f} m"
 
-def fitted_sources(
-    positions: np.ndarray,
-    covariances: np.ndarray,
-    activities: np.ndarray,
-    isotopes: list[str],
-) -> list[FittedSource]:
-    """FittedSources from the mapper's published arrays: (k, 3) positions, (k, 4, 4) covariances
-    over x, y, z and activity, (k, 2) activity and its sigma (uCi), k isotope names."""
-    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
-    k = len(pos)
-    cov = np.asarray(covariances, dtype=float).reshape(k, 4, 4)
-    act = np.asarray(activities, dtype=float).reshape(k, 2)
-    if len(isotopes) != k:
-        raise ValueError(f"{len(isotopes)} isotope names for {k} sources")
-    return [
-        FittedSource(pos[j].copy(), float(act[j, 0]), cov[j].copy(), isotopes[j]) for j in range(k)
-    ]
+    def _goal_detail(self, decision: Decision) -> str:
+        where = np.round(decision.target, 2).tolist()
+        what = (
+            f"serving source {decision.target_index} at {where}"
+            if decision.reason == SERVE
+            else f"exploring toward {where}"
+        )
+        return f"{what}, step {decision.step_m:.2f} m, {self._sources_text()}"
+
+    def summary(self) -> str:
+        cfg = self.config
+        return (
+            f"strategy multi ({cfg.isotope}), stop when every source is below "
+            f"{cfg.planner.stop_sigma_m} m and the space is observed, or at "
+            f"{cfg.planner.time_limit_s:.0f} s"
+        )

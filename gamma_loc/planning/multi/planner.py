@@ -15,20 +15,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gamma_loc.estimation.apsl import FittedSource
+from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.physics.isotopes import UCI_TO_BQ, get_isotope
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import accumulated_fims
 from gamma_loc.planning.multi.coverage import CoverageMap
+from gamma_loc.planning.protocol import Decision
 from gamma_loc.planning.search import SearchProblem, SearchSettings, search_heading
 from gamma_loc.planning.steps import AdaptiveStep
+from gamma_loc.planning.stop import StopReason
 
 MEAN_AREA_M2 = 5.0e-4  # the crystal's orientation-averaged projected area (surface / 4)
-
-STOP_CONVERGED = "converged"
-STOP_TIME_LIMIT = "time_limit"
-STOP_MAX_WAYPOINTS = "max_waypoints"
-STOP_NO_WAYPOINT = "no_feasible_waypoint"
+SERVE = "serve"  # Decision.reason of a goal about a known source
+EXPLORE = "explore"  # ... and of one toward unobserved space
 
 
 @dataclass(frozen=True)
@@ -58,17 +57,7 @@ class MultiSourceConfig:
             raise ValueError("invalid sigma_b, time_limit_s or max_waypoints")
 
 
-@dataclass(frozen=True)
-class MultiDecision:
-    stop: bool
-    reason: str  # stop reason, or "serve" / "explore"
-    goal: np.ndarray | None = None
-    target: np.ndarray | None = None
-    target_index: int = -1  # served source (index into the sources given), -1 otherwise
-    step_m: float = math.nan
-
-
-def q0_of(source: FittedSource) -> float:
+def q0_of(source: SourceEstimate) -> float:
     """Photons/s striking the crystal at 1 m from a fitted source (orientation average)."""
     try:
         iso = get_isotope(source.isotope)
@@ -83,32 +72,32 @@ class MultiSourcePlanner:
         self.config = config
         self.environment = environment
         self.served: dict[int, int] = {}  # served-source key -> decisions made for it
-        self.decisions: list[MultiDecision] = []
+        self.decisions: list[Decision] = []
         self.current: np.ndarray | None = None  # position of the source being served
 
-    def _key(self, source: FittedSource) -> int:
+    def _key(self, source: SourceEstimate) -> int:
         # sources are re-fitted every dwell; identify one by its rounded position (1 m cells)
         return hash(tuple(np.round(source.position).astype(int).tolist()))
 
     def decide(
         self,
         position: np.ndarray,
-        sources: list[FittedSource],
+        sources: list[SourceEstimate],
         dwell_positions: np.ndarray,
         dwell_durations: np.ndarray,
         coverage: CoverageMap,
         elapsed_s: float,
-    ) -> MultiDecision:
+    ) -> Decision:
         cfg = self.config
         p = np.asarray(position, dtype=float)
-        pending = [k for k, s in enumerate(sources) if not s.position_sigma_m < cfg.stop_sigma_m]
+        pending = [k for k, s in enumerate(sources) if not s.spread_m < cfg.stop_sigma_m]
         unexplored = bool(coverage.unobserved.any())
         if not pending and not unexplored and sources:
-            return self._record(MultiDecision(True, STOP_CONVERGED))
+            return self._record(Decision(True, StopReason.CONVERGED))
         if elapsed_s >= cfg.time_limit_s:
-            return self._record(MultiDecision(True, STOP_TIME_LIMIT))
+            return self._record(Decision(True, StopReason.TIME_LIMIT))
         if len(dwell_positions) >= cfg.max_waypoints:
-            return self._record(MultiDecision(True, STOP_MAX_WAYPOINTS))
+            return self._record(Decision(True, StopReason.MAX_WAYPOINTS))
         if pending:
             k = self._pick(sources, pending)
             d = self._serve(p, sources, k, dwell_positions, dwell_durations)
@@ -119,12 +108,12 @@ class MultiSourcePlanner:
         target = coverage.exploration_target(p)
         if target is None:
             # nothing left to explore but a source is still imprecise and unreachable: stop
-            return self._record(MultiDecision(True, STOP_NO_WAYPOINT))
+            return self._record(Decision(True, StopReason.NO_WAYPOINT))
         return self._record(self._explore(p, target, sources))
 
-    def _pick(self, sources: list[FittedSource], pending: list[int]) -> int:
+    def _pick(self, sources: list[SourceEstimate], pending: list[int]) -> int:
         """Largest sigma first, with hysteresis on the source served last (same within 1 m)."""
-        k = max(pending, key=lambda j: sources[j].position_sigma_m)
+        k = max(pending, key=lambda j: sources[j].spread_m)
         if self.current is None:
             return k
         near = [j for j in pending if np.linalg.norm(sources[j].position - self.current) < 1.0]
@@ -132,13 +121,13 @@ class MultiSourcePlanner:
             return k
         j = min(near, key=lambda j: np.linalg.norm(sources[j].position - self.current))
         ratio = self.config.switch_ratio
-        return k if sources[k].position_sigma_m > ratio * sources[j].position_sigma_m else j
+        return k if sources[k].spread_m > ratio * sources[j].spread_m else j
 
-    def _record(self, d: MultiDecision) -> MultiDecision:
+    def _record(self, d: Decision) -> Decision:
         self.decisions.append(d)
         return d
 
-    def _serve(self, p, sources, k, dwell_positions, dwell_durations) -> MultiDecision | None:
+    def _serve(self, p, sources, k, dwell_positions, dwell_durations) -> Decision | None:
         cfg = self.config
         src = sources[k]
         target = np.asarray(src.position, dtype=float)
@@ -171,11 +160,13 @@ class MultiSourcePlanner:
             cand = search_heading(problem, size, cfg.search)
             if cand is not None:
                 self.served[key] = t + 1
-                return MultiDecision(False, "serve", cand.goal, target, k, float(size))
+                return Decision(
+                    False, SERVE, cand.goal, target, q0=q0, target_index=k, step_m=float(size)
+                )
             size /= 2
         return None
 
-    def _explore(self, p, target, sources) -> MultiDecision:
+    def _explore(self, p, target, sources) -> Decision:
         cfg = self.config
         env = self.environment
         d = target - p
@@ -194,4 +185,4 @@ class MultiSourcePlanner:
                 goal = env.clamp(
                     s.position + (v / r if r > 1e-9 else np.array([1.0, 0, 0])) * cfg.standoff_m
                 )
-        return MultiDecision(False, "explore", goal, target, -1, float(np.linalg.norm(goal - p)))
+        return Decision(False, EXPLORE, goal, target, step_m=float(np.linalg.norm(goal - p)))
