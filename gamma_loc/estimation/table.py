@@ -35,7 +35,7 @@ def position_fields(position, isotope: str) -> dict:
 
 
 def _isotropic(spread_m: float) -> np.ndarray:
-    return np.eye(3) * (spread_m * spread_m if math.isfinite(spread_m) else math.inf)
+    return np.diag(np.full(3, spread_m * spread_m if math.isfinite(spread_m) else math.inf))
 
 
 @dataclass(frozen=True)
