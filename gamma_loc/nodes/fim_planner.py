@@ -30,6 +30,7 @@ from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 
 from gamma_loc.geometry import pose_from_xyz_rpy
+from gamma_loc.geometry.boxes import bounds_error, boxes_error
 from gamma_loc.nodes.common import (
     ParameterRejected,
     ParamSpec,
@@ -38,7 +39,6 @@ from gamma_loc.nodes.common import (
     latched_qos,
     run_node,
 )
-from gamma_loc.planning.environment import bounds_error, boxes_error
 from gamma_loc.planning.factory import STRATEGIES, settings_from_parameters
 from gamma_loc.planning.session import LATE, PlannerSession
 from gamma_loc.system_model.response import load_response

@@ -20,6 +20,7 @@ from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from gamma_loc.geometry.boxes import bounds_error
 from gamma_loc.mapping.factory import MODES, make_mapper
 from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
 from gamma_loc.mapping.protocol import SourceSelection
@@ -44,14 +45,6 @@ NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
 
 
-def _check_bounds(value) -> str | None:
-    if len(value) != 6:
-        return "expected 6 values [xmin, ymin, zmin, xmax, ymax, zmax]"
-    if not all(value[i + 3] > value[i] for i in range(3)):
-        return "each max must exceed its min"
-    return None
-
-
 def _ro(name: str, default, description: str, allowed=None, **kw) -> ParamSpec:
     """A read-only parameter (``allowed``: the numeric range)."""
     return ParamSpec(name, default, description, allowed, read_only=True, **kw)
@@ -60,7 +53,7 @@ def _ro(name: str, default, description: str, allowed=None, **kw) -> ParamSpec:
 _BOX = "map box in the map frame [xmin, ymin, zmin, xmax, ymax, zmax], m"
 PARAMETERS = [
     _ro("bounds", [0.0, 0.0, 0.0, 15.0, 15.0, 15.0], _BOX, (-1e4, 1e4), length=6,
-        check=_check_bounds),
+        check=bounds_error),
     _ro("voxel_size", 0.10, "voxel edge, m", (0.01, 2.0)),
     _ro("occupancy_threshold", 0.5,
         "Algorithm 1: p >= this is a positive (counts-weighted) measurement", (0.001, 1.0)),

@@ -109,22 +109,3 @@ def _segment_hits_box(p0: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndar
     t_enter = np.max(tmin_axis, axis=1)
     t_exit = np.min(tmax_axis, axis=1)
     return (t_enter <= t_exit) & (t_exit >= 0.0) & (t_enter <= 1.0)
-
-
-def bounds_error(values) -> str | None:
-    """Why ``[xmin, ymin, zmin, xmax, ymax, zmax]`` is not a box, or None."""
-    if len(values) != 6:
-        return "expected 6 values [xmin, ymin, zmin, xmax, ymax, zmax]"
-    if not all(values[i + 3] > values[i] for i in range(3)):
-        return "each max must exceed its min"
-    return None
-
-
-def boxes_error(values) -> str | None:
-    """Why a flat list of boxes (6 values each) is not one, or None."""
-    if len(values) % 6:
-        return "expected 6 values per box [xmin, ymin, zmin, xmax, ymax, zmax, ...]"
-    for k in range(0, len(values), 6):
-        if bounds_error(values[k : k + 6]):
-            return f"box {k // 6}: each max must exceed its min"
-    return None
