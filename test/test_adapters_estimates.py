@@ -140,3 +140,11 @@ def test_state_round_trip_and_levels():
     assert state_from_message(failed) == values
     failed.status[0].name = "another/status"
     assert state_from_message(failed) == {}
+
+
+def test_readme_prints_the_isotope_index():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for n, name in enumerate(ISOTOPE_TABLE):
+        assert f"| {n} | {name} |" in readme
