@@ -17,6 +17,7 @@ from gamma_loc.nodes.common import latched_qos
 from msg_adapters.dwell import dwell_to_messages
 from msg_adapters.estimates import estimates_from_message
 from msg_adapters.pointcloud import pointcloud2_to_array
+from msg_adapters.stamps import to_sec
 
 pytestmark = pytest.mark.ros
 
@@ -132,6 +133,8 @@ def test_sigkill_and_restart_republish_the_same_map_and_sources(ros_node, tmp_pa
             ros_node, listen.estimates[-1], listen.sources[-1], listen.markers[-1]
         )
         assert table[0].isotope == "Cs-137" and 0 < table[0].confidence <= 1
+        # stamped with the newest dwell the map holds (the planner pairs maps to dwells by it)
+        assert to_sec(listen.estimates[-1].header.stamp) == pytest.approx(_dwell(2).end)
         assert np.isnan(table[0].activity_uci)  # occupancy does not estimate it
     finally:
         second.stop()

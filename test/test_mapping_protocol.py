@@ -103,9 +103,10 @@ def test_occupancy_core_maps_dwells_and_survives_a_snapshot(tmp_path):
     core = make_mapper("occupancy", PARAMS)
     for n in range(3):
         core.add_dwell(_dwell(n))
-    assert core.dirty
+    assert core.dirty and core.data_time is None
     report = core.update()
     assert report.changed and not core.dirty and core.unsaved and report.summary == "3 dwells"
+    assert core.data_time == _dwell(2).end  # the map holds every dwell up to the latest's end
     assert sum(" applied: " in line for line in report.notes) == 3
     table = core.estimates()
     assert table and all(isinstance(s, SourceEstimate) for s in table)
@@ -117,6 +118,7 @@ def test_occupancy_core_maps_dwells_and_survives_a_snapshot(tmp_path):
     (tmp_path / ".m.npz.abc123.tmp").write_bytes(b"half")  # a killed writer's temporary
     again = make_mapper("occupancy", PARAMS)
     assert again.load(path) and again.summary() == "3 dwells"
+    assert again.data_time == _dwell(2).end
     assert not (tmp_path / ".m.npz.abc123.tmp").exists()
     np.testing.assert_array_equal(again.voxel_points(0.5, 100), core.voxel_points(0.5, 100))
     again.add_dwell(_dwell(1))  # replayed: already in the map
@@ -131,13 +133,16 @@ def test_occupancy_core_maps_dwells_and_survives_a_snapshot(tmp_path):
         other.load(tmp_path / "bad.npz")
     again.reset()
     assert again.estimates() == [] and again.summary() == "0 dwells" and again.unsaved
+    assert again.data_time is None
 
 
 def test_mlem3d_core_fits_the_source_and_survives_a_snapshot(events, tmp_path):
     core = make_mapper("mlem3d", PARAMS)
     _feed(core, events)
-    assert core.dirty and core.unsaved
+    assert core.dirty and core.unsaved and core.data_time is None
     report = core.update()
+    last_stop = events[-1][0]
+    assert last_stop + 29.0 < core.data_time < last_stop + 30.0  # the newest event reconstructed
     assert report.changed and not core.dirty and "1 source(s)" in report.summary
     assert not core.update().changed  # nothing new: no recompute
     (best,) = core.estimates(SourceSelection(max_sources=1))
@@ -154,6 +159,7 @@ def test_mlem3d_core_fits_the_source_and_survives_a_snapshot(events, tmp_path):
         other.load(path)
     core.reset()
     assert core.estimates() == [] and sum(core.event_count.values()) == 0
+    assert core.data_time is None
 
 
 def test_runner_updates_on_its_thread_and_publishes():

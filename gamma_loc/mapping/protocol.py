@@ -85,6 +85,13 @@ class MapperCore(Protocol):
 
     def update(self) -> UpdateReport: ...
 
+    @property
+    def data_time(self) -> float | None:
+        """s: the newest input the outputs include (occupancy: the end of the latest dwell
+        applied; mlem3d: the latest event of the last reconstruction), None while they include
+        none. The node stamps its messages with it, so that a stamp says which dwells a map
+        holds: a map stamped at or after a dwell's end includes that dwell."""
+
     def estimates(self, selection: SourceSelection | None = None) -> list[SourceEstimate]: ...
 
     def voxel_points(self, threshold: float, cap: int) -> np.ndarray:

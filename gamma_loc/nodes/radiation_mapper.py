@@ -5,7 +5,8 @@
 core runs in a ``gamma_loc.mapping.runner.MapperRunner`` (worker thread, snapshot after each
 update (mlem3d: suffix ``.mlem3d.npz``), reload on start, final save on shutdown). Published, all
 latched: the source table ``/radiation_map/estimates``, the voxels, and the table's RViz views
-(PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``). ``~/reset``, ``~/save``.
+(PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``), all stamped with the time of
+the newest data they include (the latest dwell's end). ``~/reset``, ``~/save``.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
 from msg_adapters.pointcloud import array_to_pointcloud2
-from msg_adapters.stamps import to_sec
+from msg_adapters.stamps import from_sec, to_sec
 from msg_adapters.transforms import odometry_to_matrix
 
 NODE_NAME = "radiation_mapper"
@@ -225,15 +226,18 @@ class RadiationMapper(Node):
         )
 
     def publish(self) -> None:
-        """The table, the voxels, and the table's RViz views, all with one stamp."""
+        """The table, the voxels, and the table's RViz views, all stamped with the newest data
+        they hold (``MapperCore.data_time``; now while none): a record can come seconds after
+        its dwell ended, so only this stamp tells the planner whether a map holds a dwell."""
         frame = self.p["map_frame"]
+        t_data = self.core.data_time  # before the outputs: an update meanwhile only adds to them
         table = self.core.estimates(self.selection())
         points = self.core.voxel_points(
             float(self.get_parameter("publish_threshold").value),
             int(self.get_parameter("max_published_voxels").value),
         )
         with self._publish_lock:
-            stamp = self.get_clock().now().to_msg()
+            stamp = self.get_clock().now().to_msg() if t_data is None else from_sec(t_data)
             self.pub_voxels.publish(array_to_pointcloud2(points, frame_id=frame, stamp=stamp))
             self.pub_estimates.publish(estimates_message(table, frame, stamp))
             self.pub_sources.publish(poses_message(table, frame, stamp))

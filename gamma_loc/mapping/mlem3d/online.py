@@ -140,6 +140,8 @@ class OnlineMapper3D:
         self.pending = np.zeros(0, dtype=HIT_DTYPE)
         self.counters = {"events": 0, "posed_events": 0, "unposed_events": 0, "bad_odometry": 0}
         self.results: dict[str, Online3DResult] = {}
+        self._snapshot_time: float | None = None  # newest event in the data being reconstructed
+        self._data_time: float | None = None  # ... and in the results
         self._dirty = False
         self._unsaved = False
 
@@ -246,6 +248,7 @@ class OnlineMapper3D:
         with self._lock:
             trajectory = self.trajectory()
             taken = {label: self._window_cones(label) for label in self.cones}
+            self._snapshot_time = max((i[1] for i in self.intervals), default=None)
             self._dirty = False
         out = {}
         for label, cones in taken.items():
@@ -294,6 +297,7 @@ class OnlineMapper3D:
             if generation != self._generation:  # reset while computing: the results are stale
                 return UpdateReport(changed=True, summary="reset during the update")
             self.results.update(results)
+            self._data_time = self._snapshot_time
         parts = [
             f"{k}: {r.events} cones, {len(r.fit.sources) if r.fit else 0} source(s)"
             for k, r in results.items()
@@ -301,6 +305,12 @@ class OnlineMapper3D:
         summary = "; ".join(parts) or "no window has events yet"
         note = f"mlem3d update [{time.perf_counter() - t0:.1f} s]: {summary}"
         return UpdateReport(changed=True, notes=[note], summary=summary)
+
+    @property
+    def data_time(self) -> float | None:
+        """The latest event time the results include (None before the first update)."""
+        with self._lock:
+            return self._data_time
 
     def fitted_sources(self):
         """Every window's fitted sources, most expected counts first."""

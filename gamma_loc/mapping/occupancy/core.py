@@ -138,6 +138,13 @@ class OccupancyMapper:
 
     # --- outputs ---
 
+    @property
+    def data_time(self) -> float | None:
+        """The end of the latest dwell in the map (None while it has none)."""
+        with self._lock:
+            ends = [key[2] for grid in self.rmap for key in grid.dwell_keys]
+        return max(ends) if ends else None
+
     def estimates(self, selection: SourceSelection | None = None) -> list[SourceEstimate]:
         s = selection or self.settings.sources
         with self._lock:
