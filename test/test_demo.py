@@ -24,6 +24,7 @@ def test_short_demo_localizes_the_source_through_the_real_processes(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["success"] is True
     assert summary["stop_reason"] == "converged"
+    # 10 cm is what the scenario's 200-cone dwells deliver (docs/planning.md, "demo_short")
     assert summary["error_m"] <= 0.10
     truth = np.array([4.0, 2.6, 1.4])  # config/scenarios/demo_short.yaml
     best = summary["sources"][0]
