@@ -129,3 +129,14 @@ def test_fig4_larger_fixed_steps_approach_more_directly_smaller_steps_circle():
     assert swept[0.3] > 1.4 * swept[4.0]
     # Every trajectory did get near the source.
     assert all(x.closest_m < 3.0 for xs in m.values() for x in xs)
+
+
+def test_a_robot_inside_the_standoff_sphere_may_still_move_away():
+    # An estimate 0.9 m away with a 1.5 m stand-off (a one-dwell map's ray fragment): no step
+    # up to 0.6 m leaves the sphere; the robot must get no closer, but it must be able to move.
+    pos = SOURCE + np.array([0.9, 0.0, 0.0])
+    prob = _problem(pos, [pos], standoff=1.5)
+    for step in (0.6, 0.3, 0.1):
+        best = search_heading(prob, step)
+        assert best is not None, step
+        assert np.linalg.norm(best.goal - SOURCE) >= 0.9 - 1e-9

@@ -91,7 +91,11 @@ def score(problem: SearchProblem, candidates: np.ndarray) -> np.ndarray:
     adj = m00 + (a * cc - e * e) + (a * b - d * d)
 
     ok = problem.environment.inside(c, planar=problem.planar)
-    ok &= norm2 >= problem.standoff_m**2
+    # The stand-off sphere is never entered; a robot already inside it (the estimate moved
+    # towards it, e.g. a one-dwell map's ray fragment 1 m away) may go anywhere that gets no
+    # closer, so that it can leave instead of finding no feasible waypoint at any step.
+    here = problem.position - problem.source
+    ok &= norm2 >= min(problem.standoff_m**2, float(here @ here))
     ok &= det > 0
     if problem.environment.obstacles and ok.any():
         ok[ok] = problem.environment.path_clear(problem.position, c[ok])
