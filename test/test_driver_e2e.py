@@ -284,8 +284,9 @@ def test_sim_time_and_odometry(ros_node, scenario, tmp_path):
             served = run_stream(listener, sim, served_path)
     received = listener.hits()
     # On sim time the node clock only moves in /clock steps (0.25 s here): the offset may
-    # settle up to one step off.
-    assert_same_hits(received, served, stamp_spread=0.6)
+    # settle a few steps off when the /clock publisher is starved (0.74 s seen at load 6-7).
+    # A wrong time base (camera ticks, wall time) is off by orders of magnitude more.
+    assert_same_hits(received, served, stamp_spread=1.5)
     # Camera ticks are /clock time, and so are the driver's stamps.
     assert served["t"].min() >= 1000.0 and served["t"].max() <= sim_t["t"]
     assert np.abs(received["t"] - served["t"]).max() < 1.0
