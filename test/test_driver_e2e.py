@@ -202,12 +202,15 @@ def test_tcp_server_killed_and_restarted(ros_node, scenario, tmp_path):
         assert outage["disconnects"] == "1"
         with sim_camera(scenario, *args) as sim2:
             assert listener.spin(lambda: len(listener.clouds) > n_before + 5, 120), sim2.output()
+            # The new camera's clock restarted at zero; stamps are still ROS time: the driver
+            # re-anchors once it publishes the new camera's first batch (batches of the killed
+            # camera may still be in its queue when the new link is up: wait for the anchor).
             assert listener.spin(
-                lambda: listener.diags[-1][1] == 0 and listener.diags[-1][2]["generation"] == "2",
-                10,
+                lambda: listener.diags[-1][1] == 0
+                and listener.diags[-1][2]["generation"] == "2"
+                and int(listener.diags[-1][2]["clock_anchors"]) >= 2,
+                30,
             ), drv.output()
-        # The new camera's clock restarted at zero; stamps are still ROS time (re-anchored).
-        assert int(listener.diags[-1][2]["clock_anchors"]) >= 2
         assert abs(listener.clouds[-1][0] - time.time()) < 30.0
 
 
