@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import PointCloud2
 
 from gamma_loc.estimation.table import SourceEstimate, spread_of
 from gamma_loc.geometry import make_pose, rpy_to_matrix
@@ -96,7 +95,6 @@ def test_not_a_table_is_refused():
     cloud = array_to_pointcloud2(np.zeros(2, [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]))
     with pytest.raises(PointCloudError, match="not a source table"):
         estimates_from_message(cloud)
-    assert isinstance(cloud, PointCloud2)
 
 
 def test_rviz_views_follow_the_table():
