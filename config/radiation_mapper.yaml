@@ -3,6 +3,7 @@
 radiation_mapper:
   ros__parameters:
     mode: occupancy                             # occupancy (the paper) | mlem3d (docs/beyond.md)
+    estimator: fit                              # fit (list-mode ML, seeded by the map) | map
     bounds: [0.0, 0.0, 0.0, 15.0, 15.0, 15.0]   # map box [xmin, ymin, zmin, xmax, ymax, zmax], m
     voxel_size: 0.10                            # m (the paper's 10 cm)
     occupancy_threshold: 0.5                    # Algorithm 1: p >= this is a positive measurement

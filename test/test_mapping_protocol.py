@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from helpers.mapper_inputs import MLEM3D_PARAMS, camera_stops, sharp_dwell
 
-from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.estimation.table import SourceEstimate, spread_of
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.factory import MODES, make_mapper, mapper_settings
 from gamma_loc.mapping.mlem3d.online import OnlineSettings
@@ -91,8 +91,9 @@ def test_factory_modes_settings_and_inputs():
         make_mapper("voxels", PARAMS)
     with pytest.raises(TypeError):
         make_mapper("occupancy", OnlineSettings())
-    with pytest.raises(UnsupportedInputError):
-        occ.add_events(np.zeros(0))
+    with pytest.raises(UnsupportedInputError):  # the paper's estimate needs no events
+        make_mapper("occupancy", {**PARAMS, "estimator": "map"}).add_events(np.zeros(0))
+    assert occ.takes_events  # the default estimate is the list-mode fit: events and poses too
     with pytest.raises(UnsupportedInputError):
         m3.add_dwell(_dwell(0))
     for core in (occ, m3):
@@ -187,3 +188,28 @@ def test_runner_close_writes_the_final_snapshot_no_update_made(events, tmp_path)
     again = make_mapper("mlem3d", PARAMS)
     assert again.load(snapshot) and again.event_count == core.event_count
     assert sum(again.event_count.values()) > 20
+
+
+def test_occupancy_core_reports_the_list_mode_fit_seeded_by_its_components(events):
+    """estimator fit (the default): the table rows are the fit of every event, with the
+    activity and the Fisher covariance, where the map's component only says where to look;
+    estimator map: the component itself (no activity), as in the paper."""
+    fit, plain = (
+        make_mapper("occupancy", PARAMS),
+        make_mapper("occupancy", {**PARAMS, "estimator": "map"}),
+    )
+    _feed(fit, events)
+    for n in range(3):
+        fit.add_dwell(_dwell(n))
+        plain.add_dwell(_dwell(n))
+    report = fit.update()
+    plain.update()
+    assert any(line.startswith("fit Cs-137:") for line in report.notes), report.notes
+    (row,) = fit.estimates()
+    assert np.isfinite(row.activity_uci) and row.activity_sigma_uci < 0.3 * row.activity_uci
+    assert row.spread_m == pytest.approx(spread_of(row.covariance)) and 0 < row.spread_m < 0.1
+    assert np.linalg.norm(row.position - SOURCE) < max(5 * row.spread_m, 0.05)
+    comp = plain.estimates()[0]
+    assert np.isnan(comp.activity_uci) and not np.allclose(comp.position, row.position)
+    fit.reset()
+    assert fit.estimates() == [] and fit.events.event_count == {"Cs-137": 0}

@@ -23,7 +23,7 @@ from gamma_loc.planning.mission import (
     triangulate,
 )
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
-from gamma_loc.planning.stop import StopReason
+from gamma_loc.planning.stop import StopReason, stop_figure
 from gamma_loc.sim.robot import StraightLineRobot
 
 ENV = Environment.from_bounds([[0, 0, 0], [15, 15, 15]])
@@ -79,7 +79,7 @@ def _ring(n, radius=2.5):
 
 
 def test_stops_when_converged_and_says_why():
-    m = Mission(MissionConfig(ENV, stop_spread_m=0.15))
+    m = Mission(MissionConfig(ENV, stop_rule="spread", stop_spread_m=0.15))
     ring = _ring(4)
     for i, p in enumerate(ring[:3]):
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - p))
@@ -98,17 +98,43 @@ def test_stops_when_converged_and_says_why():
 def test_a_tight_estimate_seen_from_one_side_does_not_stop_the_mission():
     # Two dwells 0.5 m apart, 9 m away: the map may show a tight blob, but the bearings cannot
     # place a source along the line of sight to better than metres (a ghost, or luck).
-    m = Mission(MissionConfig(ENV, stop_spread_m=0.15))
+    m = Mission(MissionConfig(ENV, stop_rule="spread", stop_spread_m=0.15))
     for i, p in enumerate(([1.0, 1.0, 1.0], [1.5, 1.0, 1.0])):
         m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - np.array(p)))
     m.set_estimates([SourceEstimate(SOURCE, 0.03)])
     d = m.decide(80.0, [1.5, 1.0, 1.0])
     assert not d.stop and m.state.geometry_sd_m > 1.0
     # Without the guard the paper's rule alone stops.
-    m = Mission(MissionConfig(ENV, stop_spread_m=0.15, stop_geometry_m=0.0))
+    m = Mission(MissionConfig(ENV, stop_rule="spread", stop_spread_m=0.15, stop_geometry_m=0.0))
     m.add_dwell(_dwell([1.0, 1.0, 1.0], peak=SOURCE - 1.0))
     m.set_estimates([SourceEstimate(SOURCE, 0.03)])
     assert m.decide(30.0, [1.0, 1.0, 1.0]).reason == StopReason.CONVERGED
+
+
+def test_the_sigma_rule_stops_only_on_a_fit_whose_covariance_is_tight_enough():
+    """stop_rule sigma (the default): the fit's position sigma (sqrt of the largest eigenvalue
+    of its covariance) below stop_sigma; a map component (no activity sigma) never stops it,
+    however small its spread."""
+    m = Mission(MissionConfig(ENV, stop_sigma_m=0.02))
+    for i, p in enumerate(_ring(4)):
+        m.add_dwell(_dwell(p, t0=40.0 * i, peak=SOURCE - p))
+    m.set_estimates([SourceEstimate(SOURCE, 0.005)])  # an occupancy component: no fit
+    assert not m.decide(160.0, _ring(4)[3]).stop
+    loose = np.diag([0.01**2, 0.01**2, 0.025**2])  # sigma 2.5 cm along z
+    fit = dict(activity_uci=500.0, activity_sigma_uci=5.0)
+    m.set_estimates([SourceEstimate.from_covariance(SOURCE, loose, **fit)])
+    assert not m.decide(170.0, _ring(4)[3]).stop
+    m.set_estimates([SourceEstimate.from_covariance(SOURCE, loose * 0.5, **fit)])  # 1.8 cm
+    d = m.decide(180.0, _ring(4)[3])
+    assert d.stop and d.reason == StopReason.CONVERGED
+    assert stop_figure(m.estimate, "sigma") == pytest.approx(0.025 * math.sqrt(0.5))
+
+
+def test_a_bad_stop_rule_is_refused():
+    with pytest.raises(ValueError, match="stop_rule"):
+        MissionConfig(ENV, stop_rule="variance")
+    with pytest.raises(ValueError, match="stop rule"):
+        stop_figure(None, "variance")
 
 
 def test_time_limit_counts_dwells_and_travel():
@@ -215,7 +241,9 @@ def test_in_process_loop_localizes(policy):
         rng = np.random.default_rng(100 + seed)
         start = rng.uniform(0.5, 14.5, 3)
         sensor = GaussianBearingSensor(SOURCE, math.radians(2.0), 626.0, 30.0, seed)
-        cfg = MissionConfig(ENV, step=policy, q0=626.0, sigma_b=math.radians(2.0))
+        cfg = MissionConfig(
+            ENV, step=policy, q0=626.0, sigma_b=math.radians(2.0), stop_rule="spread"
+        )
         result = run_mission(Mission(cfg), StraightLineRobot(start, speed=0.5), sensor)
         assert result.stop_reason == StopReason.CONVERGED, result.state
         assert 3 <= len(result.waypoints) < 60

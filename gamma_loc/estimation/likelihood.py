@@ -13,11 +13,29 @@ g_i = grad(lambda_i) / lambda_i; its sample form is used for the covariance.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.data import ListModeData
 
 _TINY = 1e-300
+
+
+@njit(cache=True)
+def gram(g: np.ndarray) -> np.ndarray:
+    """g^T g, serial: a multi-threaded BLAS on a loaded 2-core machine took 0.5 s for the
+    10k x 17 product that this does in milliseconds."""
+    n, p = g.shape
+    out = np.zeros((p, p))
+    for i in range(n):
+        for j in range(p):
+            gj = g[i, j]
+            for k in range(j, p):
+                out[j, k] += gj * g[i, k]
+    for j in range(p):
+        for k in range(j):
+            out[j, k] = out[k, j]
+    return out
 
 
 def log_likelihood(data: ListModeData, positions, activities_bq, background_cps: float) -> float:
@@ -106,4 +124,4 @@ def fisher_information(data: ListModeData, positions, activities_bq, background_
         g[:, 3 * k : 4 * k] = t * UCI_TO_BQ
     g[:, 4 * k] = data.beta
     g /= np.maximum(lam, _TINY)[:, None]
-    return g.T @ g
+    return gram(g)

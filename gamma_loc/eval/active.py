@@ -23,6 +23,7 @@ from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.sensor import ActiveSensor, DwellPolicy, ExtractionSettings, MappingSensor
 from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.mapping.estimate import EstimatorSettings
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.factory import PlannerSettings, make_mission
 from gamma_loc.planning.loop import run_mission
@@ -83,7 +84,10 @@ class ActiveSettings:
     scenario: str = DEFAULT_SCENARIO
     seed: int = 0
     voxel_m: float = 0.10  # the paper
+    stop_rule: str = "sigma"  # planning.stop.STOP_RULES; "spread" = the paper's
+    stop_sigma_m: float = 0.02  # the "sigma" rule's threshold (the fit's position sigma)
     stop_spread_m: float = 0.15  # the paper
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)  # "map": the paper
     time_limit_s: float = 1800.0  # the paper: 30 min
     adaptive: AdaptiveStep = field(default_factory=AdaptiveStep)  # eta 0.5/0.15, xi 50, 0.602
     dwell: DwellPolicy = field(default_factory=DwellPolicy)
@@ -154,6 +158,8 @@ def mission_config(settings: ActiveSettings, scenario: Scenario, mode: str) -> M
         step=step,
         planar=planar,
         q0=q0,
+        stop_rule=settings.stop_rule,
+        stop_sigma_m=settings.stop_sigma_m,
         stop_spread_m=settings.stop_spread_m,
         time_limit_s=settings.time_limit_s,
         **extra,
@@ -171,7 +177,14 @@ def run_trial(task: TrialTask) -> dict:
     start = random_start(s, scenario, task.trial)
     rng = np.random.default_rng(seed_sequence(s.seed, task.trial, _mode_key(task.mode)))
     mapping = MappingSensor(
-        scenario.world(), scenario.bounds, [isotope], rng, s.voxel_m, s.imaging, s.extraction
+        scenario.world(),
+        scenario.bounds,
+        [isotope],
+        rng,
+        s.voxel_m,
+        s.imaging,
+        s.extraction,
+        s.estimator,
     )
     sensor = ActiveSensor(mapping, isotope, s.dwell)
     config = mission_config(s, scenario, task.mode)

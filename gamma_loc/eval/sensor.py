@@ -35,6 +35,7 @@ from gamma_loc.imaging.pipeline import ImagingResult, image_cones, resolve_windo
 from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import concat, event_slices
+from gamma_loc.mapping.estimate import DwellCones, EstimatorSettings, SourceFitter
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.occupancy.sources import extract_sources
@@ -154,6 +155,7 @@ class MappingSensor:
     voxel_m: float = 0.10
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     extraction: ExtractionSettings = field(default_factory=ExtractionSettings)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
     def __post_init__(self) -> None:
         self.imaging = self.imaging.validate()
@@ -162,6 +164,10 @@ class MappingSensor:
         self.camera = CameraSimulator(self.world, self.rng)
         self.map = RadiationMap(self.bounds, self.voxel_m)
         self.dwells = 0
+        # the estimate: the list-mode fit of every dwell's cones, seeded by the map
+        self.fitter = SourceFitter(self.bounds, self.estimator)
+        self.listmode = {iso: DwellCones(w.label, self.imaging) for iso, w in self.windows.items()}
+        self._fitted_at: dict[str, int] = {}
 
     def record(self, pose: np.ndarray, duration: float, start: float) -> np.ndarray:
         hits, _ = self.camera.simulate(np.asarray(pose, dtype=float), duration, start)
@@ -179,11 +185,12 @@ class MappingSensor:
             d = to_dwell_image(res, self.dwells, start, end, pose)
             self.map.update(d)
             out[iso] = d
+            self.listmode[iso].add(res.cone_set, pose, end - start)
         self.dwells += 1
         return out
 
-    def sources(self, isotope: str, extraction: ExtractionSettings | None = None):
-        """The map's estimates for one isotope, most confident first (``RadiationMap.sources``
+    def map_sources(self, isotope: str, extraction: ExtractionSettings | None = None):
+        """The map's components for one isotope, most confident first (``RadiationMap.sources``
         order: confidence, then size)."""
         if isotope not in self.map:
             return []
@@ -192,6 +199,22 @@ class MappingSensor:
         found = cropped_sources(grid, **ex.kwargs(grid))
         found.sort(key=lambda s: (-s.confidence, -s.n_voxels))
         return found
+
+    def sources(self, isotope: str, extraction: ExtractionSettings | None = None):
+        """The source table of one isotope: the list-mode fit of all dwells so far seeded by
+        the map's components (most expected counts first); the components while the fit has
+        found no source (e.g. after one dwell: range and activity are one unknown) and with
+        ``estimator = "map"``. The fit runs once per dwell (later calls reuse it)."""
+        components = self.map_sources(isotope, extraction)
+        if not self.estimator.fits or extraction is not None:
+            return components
+        if self._fitted_at.get(isotope) != self.dwells:
+            store = self.listmode[isotope]
+            seeds = np.array([c.position for c in components]).reshape(-1, 3)
+            if store.n and (len(seeds) or isotope in self.fitter.results):
+                self.fitter.fit(store.data(), seeds, isotope)
+            self._fitted_at[isotope] = self.dwells
+        return self.fitter.estimates(isotope) or components  # no fitted source yet: the map
 
 
 @dataclass

@@ -39,7 +39,7 @@ from gamma_loc.nodes.common import (
     latched_qos,
     run_node,
 )
-from gamma_loc.planning.factory import STRATEGIES, settings_from_parameters
+from gamma_loc.planning.factory import STOP_RULES, STRATEGIES, settings_from_parameters
 from gamma_loc.planning.session import LATE, PlannerSession
 from gamma_loc.system_model.response import load_response
 from msg_adapters.dwell import DwellAssembler
@@ -82,8 +82,11 @@ PARAMETERS = [
     ParamSpec("nominal_dwell", 0.0, "dwell time assumed for the next waypoint, s (0: median of "
         "past dwells)", range=(0.0, 1e5)),
     ParamSpec("bearing_sigma", 0.05, "bearing sigma of one dwell's image, rad", (1e-4, 1.5)),
-    ParamSpec("stop_spread", 0.15, "stop when the estimate's spread is below this, m",
-        (1e-3, 100)),
+    ParamSpec("stop_rule", "sigma", "'sigma': stop when the fit's position sigma is below "
+        "stop_sigma; 'spread' (the paper's): the table's spread below stop_spread",
+        choices=STOP_RULES),
+    ParamSpec("stop_sigma", 0.02, "threshold of stop_rule sigma, m", (1e-4, 100)),
+    ParamSpec("stop_spread", 0.15, "threshold of stop_rule spread, m", (1e-3, 100)),
     ParamSpec("stop_geometry", 0.15, "guard: only stop when the dwells' bearing CRLB about the "
         "estimate is below this, m (0 disables)", range=(0.0, 1e3)),
     ParamSpec("time_limit", 1800.0, "stop after this much mission time, s", range=(1.0, 1e7)),

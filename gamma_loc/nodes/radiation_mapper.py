@@ -21,7 +21,8 @@ from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from gamma_loc.geometry.boxes import bounds_error
+from gamma_loc.geometry.boxes import bounds_error, boxes_error
+from gamma_loc.mapping.estimate import ESTIMATORS
 from gamma_loc.mapping.factory import MODES, make_mapper
 from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
 from gamma_loc.mapping.protocol import SourceSelection
@@ -81,7 +82,12 @@ PARAMETERS = [
         "'occupancy' (the paper: Algorithm 1 on the imager's dwell images) or 'mlem3d' (joint 3D "
         "list-mode MLEM of all events + point-source fits with covariances; docs/beyond.md)",
         choices=MODES),
-    _ro("mlem3d_isotopes", ["Cs-137"], "mlem3d: isotopes reconstructed (energy windows)",
+    _ro("estimator", "fit", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
+        "occupancy then also takes events and odometry) or 'map' (components)",
+        choices=ESTIMATORS),
+    _ro("fit_obstacles", [0.0] * 0, "occupancy fit: known concrete boxes in the model, 6 values "
+        "each [xmin, ymin, zmin, xmax, ymax, zmax, ...]", (-1e4, 1e4), check=boxes_error),
+    _ro("mlem3d_isotopes", ["Cs-137"], "mlem3d, occupancy fit: isotopes (energy windows)",
         check=lambda v: energy_windows_error(v, "needs at least one isotope name")),
     _ro("mlem3d_camera_mount", [0.0] * 6,
         "mlem3d: base_link -> gamma_camera [x, y, z (m), roll, pitch, yaw (rad)]",
@@ -120,8 +126,8 @@ TOPICS = [
     TopicSpec("~/reset", "std_srvs/srv/Trigger", "srv", "forget every dwell"),
     TopicSpec("~/save", "std_srvs/srv/Trigger", "srv", "write the snapshot now"),
     TopicSpec("/gamma_camera/events", "sensor_msgs/msg/PointCloud2", "sub",
-              "mode mlem3d: list-mode events", "reliable, depth 100"),
-    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mode mlem3d: robot pose in map",
+              "mlem3d, or estimator fit: list-mode events", "reliable, depth 100"),
+    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mlem3d, estimator fit: robot pose in map",
               "default, depth 50"),
 ]  # fmt: skip
 
@@ -165,7 +171,7 @@ class RadiationMapper(Node):
             self.create_subscription(
                 DiagnosticArray, self.p["dwell_topic"], self._on_record, inbound
             )
-        else:
+        if self.core.inputs == "events" or getattr(self.core, "takes_events", False):
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
             self.create_subscription(Odometry, odom, self._on_odom, 50)

@@ -18,9 +18,17 @@ from gamma_loc.planning.multi.planner import MultiSourceConfig
 from gamma_loc.planning.protocol import MissionCore
 from gamma_loc.planning.search import SearchSettings
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
+from gamma_loc.planning.stop import STOP_RULES
 from gamma_loc.system_model.response import ResponseModel
 
 STRATEGIES = ("single", "multi")
+__all__ = [
+    "STOP_RULES",
+    "STRATEGIES",
+    "PlannerSettings",
+    "make_mission",
+    "settings_from_parameters",
+]
 DEFAULT_MULTI_ISOTOPE = "Cs-137"  # the multi strategy's window when no isotope is named
 
 
@@ -79,6 +87,8 @@ def settings_from_parameters(p: dict) -> PlannerSettings:
         q0=float(p["q0"]),
         nominal_dwell_s=float(p["nominal_dwell"]),
         sigma_b=float(p["bearing_sigma"]),
+        stop_rule=str(p.get("stop_rule", "sigma")),
+        stop_sigma_m=float(p.get("stop_sigma", 0.02)),
         stop_spread_m=float(p["stop_spread"]),
         stop_geometry_m=float(p["stop_geometry"]),
         time_limit_s=float(p["time_limit"]),

@@ -16,12 +16,14 @@ it bootstraps from the image peaks: with two or more peak rays that intersect we
 their least-squares intersection, otherwise at a point along the latest peak ray (half-way to the
 bounds, by default). With no peak at all yet it aims at the environment's centre.
 
-Stopping (:class:`~gamma_loc.planning.stop.StopReason`): the estimate's spread (defined once, in
-``gamma_loc.estimation.table``) below ``stop_spread_m`` -> ``CONVERGED``, provided the dwells'
-bearing geometry can support such an estimate (``Mission.converged``: a guard against a tight
-ghost component seen from one side); mission time (dwells and travel) past ``time_limit_s`` ->
-``TIME_LIMIT``; ``max_waypoints`` dwells -> ``MAX_WAYPOINTS``; no feasible waypoint at any step
-size down to ``min_step_m`` -> ``NO_WAYPOINT``.
+Stopping (:class:`~gamma_loc.planning.stop.StopReason`): the stop rule's figure
+(:func:`gamma_loc.planning.stop.stop_figure`: ``stop_rule = "sigma"``, the fit's position sigma
+below ``stop_sigma_m``; ``"spread"``, the paper's, the table's spread below ``stop_spread_m``;
+docs/planning.md) -> ``CONVERGED``, provided the dwells' bearing geometry can support such an
+estimate (``Mission.converged``: a guard against a tight ghost seen from one side); mission
+time (dwells and travel) past ``time_limit_s`` -> ``TIME_LIMIT``; ``max_waypoints`` dwells ->
+``MAX_WAYPOINTS``; no feasible waypoint at any step size down to ``min_step_m`` ->
+``NO_WAYPOINT``.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from gamma_loc.planning.fisher import accumulated_fims, fim_range
 from gamma_loc.planning.protocol import Decision, MissionBase, MissionProgress
 from gamma_loc.planning.search import SearchProblem, SearchSettings, search_heading
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
-from gamma_loc.planning.stop import StopReason
+from gamma_loc.planning.stop import STOP_RULES, StopReason, stop_figure
 
 __all__ = [
     "Decision",
@@ -68,7 +70,9 @@ class MissionConfig:
     q0: float = 0.0  # photons/s incident at 1 m; 0 -> estimated online from the dwell counts
     nominal_dwell_s: float = 0.0  # dt of the next dwell; 0 -> median of past dwells (30 s first)
     sigma_b: float = 0.05  # bearing sigma of a dwell, rad
-    stop_spread_m: float = 0.15
+    stop_rule: str = "sigma"  # "sigma" (the fit's covariance) | "spread" (the paper's rule)
+    stop_sigma_m: float = 0.02  # the "sigma" rule's threshold
+    stop_spread_m: float = 0.15  # the "spread" rule's threshold (the paper)
     stop_geometry_m: float = 0.15  # bearing-CRLB guard on "converged" (see Mission.converged)
     time_limit_s: float = 1800.0
     max_waypoints: int = 200
@@ -83,6 +87,8 @@ class MissionConfig:
             "nominal_dwell_s": self.nominal_dwell_s >= 0,
             "sigma_b": 0 < self.sigma_b < math.pi,
             "stop_spread_m": self.stop_spread_m > 0,
+            "stop_sigma_m": self.stop_sigma_m > 0,
+            "stop_rule": self.stop_rule in STOP_RULES,
             "stop_geometry_m": self.stop_geometry_m >= 0,
             "time_limit_s": self.time_limit_s > 0,
             "max_waypoints": self.max_waypoints >= 1,
@@ -221,7 +227,8 @@ class Mission(MissionBase):
     def summary(self) -> str:
         cfg = self.config
         mode = "fixed" if isinstance(cfg.step, FixedStep) else "adaptive"
-        return f"{mode} steps, stop at spread < {cfg.stop_spread_m} m or {cfg.time_limit_s:.0f} s"
+        rule = f"{cfg.stop_rule} < {self.stop_threshold_m} m"
+        return f"{mode} steps, stop at {rule} or {cfg.time_limit_s:.0f} s"
 
     # --- pieces, public so that nodes and tests can show them ---
 
@@ -239,12 +246,17 @@ class Mission(MissionBase):
         eig = np.linalg.eigvalsh(info_b)
         return float(1.0 / np.sqrt(eig[0])) if eig[0] > 0 else math.inf
 
-    def converged(self) -> bool:
-        """The stopping rule: the map's spread below ``stop_spread_m`` and, as a guard against
-        a tight ghost component seen from one side only, the dwells' geometry able to support
-        it (``geometry_sd`` below ``stop_geometry_m``; 0 disables the guard)."""
+    @property
+    def stop_threshold_m(self) -> float:
         cfg = self.config
-        if self.estimate is None or not self.estimate.spread_m < cfg.stop_spread_m:
+        return cfg.stop_sigma_m if cfg.stop_rule == "sigma" else cfg.stop_spread_m
+
+    def converged(self) -> bool:
+        """The stopping rule: the rule's figure (``stop_figure``) below its threshold and, as a
+        guard against a tight ghost seen from one side only, the dwells' geometry able to
+        support it (``geometry_sd`` below ``stop_geometry_m``; 0 disables the guard)."""
+        cfg = self.config
+        if not stop_figure(self.estimate, cfg.stop_rule) < self.stop_threshold_m:
             return False
         if cfg.stop_geometry_m <= 0:
             return True

@@ -24,6 +24,8 @@ BENCHMARK_MODULES: dict[str, str] = {
     "planner_decision": "gamma_loc.eval.bench.planner",
     "mc_photons_per_s_per_core": "gamma_loc.eval.bench.monte_carlo",
     "decoder_hits_per_s": "gamma_loc.eval.bench.decoder",
+    "fit_update_10k_events": "gamma_loc.eval.bench.fit_update",
+    "fit_update_100k_events": "gamma_loc.eval.bench.fit_update",
 }
 
 LOWER_IS_BETTER = {"s", "ms"}

@@ -10,7 +10,9 @@ recording intervals come from the event times (a gap of more than ``max_gap_s`` 
 was not recording), the trajectory from the pose buffer over them.
 
 For long missions the 3D MLEM uses at most ``max_mlem_events`` events (a deterministic random
-subset; the sensitivity is scaled by the same fraction), the fit uses all of them.
+subset; the sensitivity is scaled by the same fraction). The estimate is the list-mode fit
+seeded by the map's peaks and the previous fit (:func:`gamma_loc.estimation.update.fit_update`:
+its search on at most ``max_fit_events`` events, its polish and covariance on all of them).
 
 The core implements :class:`gamma_loc.mapping.protocol.MapperCore`: thread-safe (an internal
 lock), with :meth:`update` taking the lock only to copy its inputs and to store its results, so
@@ -33,8 +35,9 @@ from typing import Any
 import numpy as np
 
 from gamma_loc.atomic_write import atomic_file, temporaries_of
-from gamma_loc.estimation.apsl import FitConfig, FitResult, fit_sources
+from gamma_loc.estimation.apsl import FitConfig, FitResult
 from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.estimation.update import UpdateConfig, fit_update
 from gamma_loc.geometry.poses import PoseBuffer
 from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.imaging.cones import build_cones
@@ -79,6 +82,7 @@ class OnlineSettings:
     pose_wait_s: float = 5.0
     trajectory_step_s: float = 0.25
     max_mlem_events: int = 20000
+    max_fit_events: int = 8000  # the fit's search subset (its polish and covariance: all events)
     update_period_s: float = 10.0  # how often the node runs update() while events come in
 
     @classmethod
@@ -278,7 +282,8 @@ class OnlineMapper3D:
             if prev is not None and prev.fit is not None and prev.fit.sources:
                 initial = np.array([x.position for x in prev.fit.sources])
             seeds = np.array([p.position for p in peaks]).reshape(-1, 3)
-            fit = fit_sources(data, self.bounds, s.fit, seeds, label, initial=initial)
+            ucfg = UpdateConfig(fit=s.fit, max_fit_events=s.max_fit_events)
+            fit = fit_update(data, self.bounds, seeds, initial, ucfg, label)
             out[label] = Online3DResult(label, mres, peaks, fit, data.n, time.perf_counter() - t0)
         return out
 

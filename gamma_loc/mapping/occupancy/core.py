@@ -5,6 +5,14 @@ a dwell (bounded), :meth:`OccupancyMapper.update` applies the queued ones to the
 (a dwell already in the map, e.g. replayed from the imager's latched history, is skipped), and
 the sources are read off the maps per :class:`SourceSelection`. Snapshots are
 :mod:`gamma_loc.mapping.occupancy.persistence` files.
+
+The estimate (``estimator = "fit"``, the default; :mod:`gamma_loc.mapping.estimate`): the core
+also takes the camera's list-mode events and poses (posed and turned into cones as the mlem3d
+core does, :class:`gamma_loc.mapping.mlem3d.online.OnlineMapper3D` serving as the event store),
+and after the dwells of an update it fits the sources to every event so far, seeded by the map's
+components; the table is the fit's rows (an isotope with no fit yet: its components). The events
+are not in the snapshot: after a restart the fit goes on from the events that come in, seeded by
+the restored map. ``estimator = "map"``: the paper's components only (events are refused).
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ import numpy as np
 from gamma_loc.atomic_write import temporaries_of
 from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
+from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
+from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
 from gamma_loc.mapping.occupancy.persistence import load_snapshot, save_snapshot
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.protocol import (
@@ -38,12 +48,29 @@ MAX_QUEUED_DWELLS = 256  # dwells wait milliseconds; more than this means update
 
 
 @dataclass(frozen=True)
+class _Box:
+    min: np.ndarray
+    max: np.ndarray
+    material: str = "concrete"
+
+
+def _boxes(values) -> tuple:
+    """Known obstacles for the fit from a flat [xmin, ymin, zmin, xmax, ymax, zmax, ...] list
+    (concrete); () for none."""
+    v = np.asarray(values if values is not None else [], dtype=np.float64).reshape(-1, 6)
+    return tuple(_Box(r[:3].copy(), r[3:].copy()) for r in v)
+
+
+@dataclass(frozen=True)
 class OccupancySettings:
     bounds: tuple[float, ...] = (0.0, 0.0, 0.0, 15.0, 15.0, 15.0)  # xmin ymin zmin xmax ...
     voxel: float = 0.10
     occupancy_threshold: float = 0.5
     alpha_mode: str = "moving_average"
     sources: SourceSelection = field(default_factory=SourceSelection)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
+    fit_isotopes: tuple[str, ...] = ("Cs-137",)  # windows whose events are kept for the fit
+    camera_mount: tuple[float, ...] = (0.0,) * 6  # base_link -> gamma_camera (odometry poses)
 
     @classmethod
     def from_params(cls, p: Mapping[str, Any]) -> OccupancySettings:
@@ -59,6 +86,21 @@ class OccupancySettings:
                 min_voxels=int(p["min_source_voxels"]),
                 max_sources=int(p["max_sources"]),
             ),
+            estimator=EstimatorSettings(
+                estimator=str(p.get("estimator", "fit")), obstacles=_boxes(p.get("fit_obstacles"))
+            ),
+            fit_isotopes=tuple(str(v) for v in p.get("mlem3d_isotopes", ("Cs-137",))),
+            camera_mount=tuple(float(v) for v in p.get("mlem3d_camera_mount", (0.0,) * 6)),
+        )
+
+    def event_store(self) -> OnlineMapper3D:
+        b = np.asarray(self.bounds, dtype=np.float64).reshape(2, 3)
+        return OnlineMapper3D(
+            OnlineSettings(
+                isotopes=self.fit_isotopes,
+                bounds=(tuple(b[0]), tuple(b[1])),
+                camera_mount=self.camera_mount,
+            )
         )
 
     def new_map(self) -> RadiationMap:
@@ -81,6 +123,10 @@ class OccupancyMapper:
         self._dropped = 0
         self._lock = threading.RLock()
         self._unsaved = False
+        fits = self.settings.estimator.fits
+        self.takes_events = fits  # the node subscribes to events and odometry too
+        self.events = self.settings.event_store() if fits else None
+        self.fitter = SourceFitter(self.rmap.bounds, self.settings.estimator)
 
     # --- inputs ---
 
@@ -91,10 +137,14 @@ class OccupancyMapper:
             self._queue.append(dwell)
 
     def add_events(self, hits: np.ndarray) -> None:
-        raise UnsupportedInputError("the occupancy mapper takes dwell images, not events")
+        if self.events is None:
+            raise UnsupportedInputError("estimator 'map' takes dwell images, not events")
+        self.events.add_events(hits)
 
     def add_pose(self, t: float, t_map_base: np.ndarray) -> None:
-        raise UnsupportedInputError("the occupancy mapper takes dwell images, not poses")
+        if self.events is None:
+            raise UnsupportedInputError("estimator 'map' takes dwell images, not poses")
+        self.events.add_pose(t, t_map_base)
 
     @property
     def dirty(self) -> bool:
@@ -116,8 +166,30 @@ class OccupancyMapper:
             while self._queue:
                 self._apply(self._queue.popleft(), report)
             self._unsaved |= report.changed
+            if report.changed and self.events is not None:
+                self._fit(report)
             report.summary = self.summary()
         return report
+
+    def _fit(self, report: UpdateReport) -> None:
+        """The list-mode fit of every window with events, seeded by its map's components."""
+        assert self.events is not None
+        s = self.settings.sources
+        for label, data in self.events.snapshot_data().items():
+            t0 = time.perf_counter()
+            comps = [
+                c
+                for c in self.rmap.sources(s.threshold, s.relative, s.min_voxels, None)
+                if c.isotope == label
+            ]
+            seeds = np.array([c.position for c in comps]).reshape(-1, 3)
+            if not len(seeds) and label not in self.fitter.results:
+                continue
+            res = self.fitter.fit(data, seeds, label)
+            report.notes.append(
+                f"fit {label}: {data.n} cones, {res.k} source(s), "
+                f"{(time.perf_counter() - t0):.2f} s"
+            )
 
     def _apply(self, dwell: DwellImage, report: UpdateReport) -> None:
         t0 = time.perf_counter()
@@ -146,9 +218,16 @@ class OccupancyMapper:
         return max(ends) if ends else None
 
     def estimates(self, selection: SourceSelection | None = None) -> list[SourceEstimate]:
+        """The fit's rows of every isotope where it found a source, the map's components of
+        the others (no events, or one dwell so far: range and activity are one unknown)."""
         s = selection or self.settings.sources
         with self._lock:
-            return self.rmap.sources(s.threshold, s.relative, s.min_voxels, s.max_sources)
+            comps = self.rmap.sources(s.threshold, s.relative, s.min_voxels, s.max_sources)
+            fitted = {iso for iso, r in self.fitter.results.items() if r.sources}
+            rows = [c for c in comps if c.isotope not in fitted]
+            for iso in fitted:
+                rows += self.fitter.estimates(iso)[: s.max_sources]
+        return rows
 
     def voxel_points(self, threshold: float, cap: int) -> np.ndarray:
         """Voxels whose max-over-isotopes m_p >= threshold; intensity = that m_p."""
@@ -196,6 +275,9 @@ class OccupancyMapper:
         with self._lock:
             self.rmap = self.settings.new_map()
             self._queue.clear()
+            self.fitter.reset()
+            if self.events is not None:
+                self.events.reset()
             self._unsaved = True
 
     def summary(self) -> str:

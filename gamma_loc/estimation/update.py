@@ -1,0 +1,232 @@
+"""The estimate of every mapper mode: a seeded list-mode ML fit of a growing mission, at a
+bounded cost per update.
+
+Each update (:func:`fit_update`) starts from what is already known: the previous fit's sources
+and the map's components (occupancy) or peaks (mlem3d) as *seeds*, most confident first. It
+never scans the whole volume (that is :func:`gamma_loc.estimation.apsl.fit_sources`, used only
+when a caller has no seed). Three stages:
+
+1. **Search, on a capped subset** of at most ``max_fit_events`` events (stratified: every
+   (n / M)-th event in arrival order, so every dwell and every part of the path keeps its
+   share; the trajectory's live time is scaled by the same fraction, so activities and the
+   background keep their units). The model is the previous sources plus every seed farther
+   than ``seed_merge_m`` from them, at most ``max_sources``; it is refined jointly
+   (Fisher scoring, :func:`scoring`) and sources are dropped, the weakest
+   first, until every one is significant (activity / Fisher sigma >= ``min_significance``),
+   off the camera's path, separated by ``min_separation_m``, *and* (``criterion``, BIC by
+   default) worth its four parameters; significance and criterion are judged as all n events
+   would give them (information x n / M), so that a weak source is not lost to the subset. A
+   new seed joins the model only if one pass over the subset (the additive step's gain,
+   :mod:`gamma_loc.estimation.scan`) says it could pay for its parameters. This is where K is
+   chosen.
+2. **Polish, on all events**: ``polish_steps`` Fisher-scoring steps (one pass over the events
+   each: score, sample Fisher information, log-likelihood; a step that lowers ln L is halved),
+   so the estimate has the precision of all the data, not of the subset.
+3. **Covariance**: the inverse sample Fisher information of all events at the result.
+
+Cost per update: stage 1 is bounded by ``max_fit_events`` x (L-BFGS-B evaluations) x K, stage
+2 and 3 by (``polish_steps`` + 2) passes over n events x K, linear in n with a small constant
+(docs/beyond.md, ``gamma-loc bench``: ``fit_update_10k_events``, ``fit_update_100k_events``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gamma_loc.estimation.apsl import (
+    FitConfig,
+    FitResult,
+    _min_distance,
+    _result,
+    _significant,
+)
+from gamma_loc.estimation.likelihood import fit_activities, gram
+from gamma_loc.estimation.scan import scan_gain
+from gamma_loc.geometry.trajectory import Trajectory
+from gamma_loc.physics.isotopes import UCI_TO_BQ
+from gamma_loc.system_model.data import ListModeData
+
+_TINY = 1e-300
+
+
+@dataclass(frozen=True)
+class UpdateConfig:
+    fit: FitConfig = field(default_factory=FitConfig)
+    max_fit_events: int = 8000  # stage 1's subset (0: all events)
+    search_steps: int = 12  # stage 1's Fisher-scoring passes over the subset, per model
+    polish_steps: int = 3  # stage 2's Fisher-scoring passes over all events
+    seed_merge_m: float = 0.3  # a seed this close to a source of the model is that source
+
+    def __post_init__(self) -> None:
+        if self.max_fit_events < 0 or min(self.polish_steps, self.search_steps) < 0:
+            raise ValueError("max_fit_events, polish_steps and seed_merge_m must be >= 0")
+
+
+def stratified_subset(data: ListModeData, max_events: int) -> ListModeData:
+    """At most ``max_events`` events, every (n / M)-th in arrival order, with the trajectory's
+    weights scaled by M / n (so that expected counts refer to the subset)."""
+    n = data.n
+    if max_events <= 0 or n <= max_events:
+        return data
+    idx = (np.arange(max_events, dtype=np.int64) * n) // max_events
+    sub = data.subset(idx)
+    t = data.trajectory
+    sub.trajectory = Trajectory(t.positions, t.rotations, t.weights * (max_events / n))
+    return sub
+
+
+def _pass(data: ListModeData, pos: np.ndarray, a_bq: np.ndarray, b: float):
+    """ln L, its gradient and the sample Fisher information over [x_k, A_k (uCi), b]."""
+    k = len(pos)
+    n = data.n
+    p = 4 * k + 1
+    t, dt = data.values(pos, want_grad=True)
+    s, ds = data.sensitivity(pos, want_grad=True)
+    lam = np.maximum(t @ a_bq + data.beta * b, _TINY)
+    g = np.empty((n, p))
+    g[:, : 3 * k] = (dt * a_bq[None, :, None]).reshape(n, 3 * k)
+    g[:, 3 * k : 4 * k] = t * UCI_TO_BQ
+    g[:, 4 * k] = data.beta
+    g /= lam[:, None]
+    grad = g.sum(axis=0)
+    grad[: 3 * k] -= (ds * a_bq[:, None]).ravel()
+    grad[3 * k : 4 * k] -= s * UCI_TO_BQ
+    grad[4 * k] -= data.live_s
+    ll = float(np.log(lam).sum() - s @ a_bq - b * data.live_s)
+    return ll, grad, gram(g)
+
+
+def scoring(data: ListModeData, pos, a_bq, b, lo, hi, steps: int, max_move_m: float = 0.5):
+    """Fisher scoring (Newton's method with the sample Fisher information for the Hessian):
+    at most ``steps`` passes over ``data``; a step that lowers ln L is halved, no source moves
+    more than ``max_move_m`` per step. Returns (pos, a, b, ln L)."""
+    pos = np.asarray(pos, float).reshape(-1, 3).copy()
+    a = np.asarray(a_bq, float).copy()
+    k = len(pos)
+    if k == 0 or data.n == 0:
+        return pos, a, float(b), fit_activities(data, pos)[2] if k else math.nan
+    ll, grad, info = _pass(data, pos, a, b)
+    for _ in range(steps):
+        step = np.linalg.lstsq(info + 1e-12 * np.eye(len(grad)), grad, rcond=1e-12)[0]
+        move = np.linalg.norm(step[: 3 * k].reshape(k, 3), axis=1).max()
+        if move > max_move_m:
+            step *= max_move_m / move
+        for _half in range(6):
+            p_new = np.clip(pos + step[: 3 * k].reshape(k, 3), lo, hi)
+            a_new = np.maximum(a + step[3 * k : 4 * k] * UCI_TO_BQ, 1.0)
+            b_new = max(b + step[4 * k], 0.0)
+            ll_new, g_new, i_new = _pass(data, p_new, a_new, b_new)
+            if ll_new >= ll - 1e-9 * abs(ll):
+                break
+            step = step / 2
+        else:
+            break
+        converged = ll_new - ll < 0.01  # ln L units: nothing a figure could show
+        pos, a, b, ll, grad, info = p_new, a_new, b_new, ll_new, g_new, i_new
+        if converged:
+            break
+    return pos, a, float(b), ll
+
+
+def _distinct_seeds(seeds: np.ndarray, model: np.ndarray, merge_m: float) -> np.ndarray:
+    out: list[np.ndarray] = []
+    for s in seeds:
+        taken = [*model, *out]
+        if all(np.linalg.norm(s - q) >= merge_m for q in taken):
+            out.append(s)
+    return np.asarray(out, float).reshape(-1, 3)
+
+
+def _search(sub: ListModeData, init, lo, hi, cfg: FitConfig, off_path, steps: int, n_all: int):
+    """Stage 1: refine the joint model, drop sources until all pass every guard. The guards
+    judge the subset's figures as all ``n_all`` events would give them: the information grows
+    by n_all / M, a significance by its square root, and the criterion's penalty is ln(n_all)."""
+    scale = max(n_all, 1) / max(sub.n, 1)
+    pen = cfg.penalty(n_all)
+    sig_cfg = replace(cfg, min_significance=cfg.min_significance / math.sqrt(scale))
+    pos = init[off_path(init) & np.all((init >= lo) & (init <= hi), axis=1)]
+    b0 = sub.n / max(sub.live_s, 1e-9)
+    ll0 = float(np.log(np.maximum(sub.beta * b0, _TINY)).sum() - b0 * sub.live_s)
+    crit = [-2.0 * ll0 + pen]
+    while len(pos):
+        a, b, _ = fit_activities(sub, pos)
+        pos, a, b, ll = scoring(sub, pos, np.maximum(a, 1.0), b, lo, hi, steps)
+        ok = (a > 0) & off_path(pos) & _significant(sub, pos, a, b, sig_cfg)
+        d = np.linalg.norm(pos[:, None] - pos[None, :], axis=2) + np.eye(len(pos)) * 1e9
+        close = d.min() < cfg.min_separation_m
+        worth = np.ones(len(pos), bool)
+        if ok.all() and not close and len(pos):
+            # the criterion: each source must pay for its 4 parameters (drop-one test at the
+            # other sources' fitted positions; activities and background refitted by EM)
+            for j in range(len(pos)):
+                ll_j = fit_activities(sub, np.delete(pos, j, axis=0))[2]
+                worth[j] = 2.0 * (ll - ll_j) * scale > 4.0 * pen + 2.0 * cfg.min_gain
+        if ok.all() and not close and worth.all():
+            crit.append(-2.0 * ll + pen * (4 * len(pos) + 1))
+            return pos, a, b, crit
+        if not ok.all():
+            drop = int(np.argmin(np.where(ok, np.inf, a)))
+        elif close:
+            i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+            drop = int(i if a[i] < a[j] else j)
+        else:
+            drop = int(np.argmin(np.where(worth, np.inf, a * sub.sensitivity(pos))))
+        pos = np.delete(pos, drop, axis=0)
+    return np.zeros((0, 3)), np.zeros(0), b0, crit
+
+
+def fit_update(
+    data: ListModeData,
+    bounds: np.ndarray,
+    seeds: np.ndarray | None = None,
+    initial: np.ndarray | None = None,
+    config: UpdateConfig | None = None,
+    isotope: str = "",
+) -> FitResult:
+    """The fit of all of ``data`` seeded by ``initial`` (the previous fit's positions) and
+    ``seeds`` (the map's components, most confident first); see the module docstring."""
+    ucfg = config or UpdateConfig()
+    cfg = ucfg.fit
+    bnd = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+    lo, hi = bnd[0] - cfg.margin_m, bnd[1] + cfg.margin_m
+    path = data.trajectory.positions
+
+    def off_path(points: np.ndarray) -> np.ndarray:
+        if cfg.min_camera_distance_m <= 0 or len(path) == 0 or len(points) == 0:
+            return np.ones(len(points), dtype=bool)
+        return _min_distance(points, path) >= cfg.min_camera_distance_m
+
+    prev = np.zeros((0, 3)) if initial is None else np.asarray(initial, float).reshape(-1, 3)
+    new = np.zeros((0, 3)) if seeds is None else np.asarray(seeds, float).reshape(-1, 3)
+    if data.n == 0:
+        return _result(data, np.zeros((0, 3)), np.zeros(0), 0.0, 0.0, cfg, [0.0], isotope)
+    sub = stratified_subset(data, ucfg.max_fit_events)
+    steps = ucfg.search_steps
+    n_all = data.n
+    pos, a, b, crit = _search(sub, prev[: cfg.max_sources], lo, hi, cfg, off_path, steps, n_all)
+    cands = _distinct_seeds(new, pos, ucfg.seed_merge_m)
+    cands = cands[off_path(cands) & np.all((cands >= lo) & (cands <= hi), axis=1)]
+    room = cfg.max_sources - len(pos)
+    if len(cands) and room > 0:
+        # the additive test of every new seed against the current model (one pass over the
+        # subset each, no refit): only a seed that could pay for its 4 parameters joins
+        lam = sub.beta * b + (sub.values(pos) @ a if len(pos) else 0.0)
+        gain, _ = scan_gain(sub, cands, lam)
+        need = 2.0 * cfg.penalty(n_all) * sub.n / n_all  # 4 parameters' worth, in subset units
+        order = [int(j) for j in np.argsort(-gain) if gain[j] > need]
+        picked = _distinct_seeds(cands[order], np.zeros((0, 3)), cfg.pick_separation_m)
+        if len(picked):
+            init = np.concatenate([pos, picked[:room]])
+            pos, a, b, crit = _search(sub, init, lo, hi, cfg, off_path, steps, n_all)
+    if len(pos):  # the subset's activities and background are in the same units (Bq, 1/s)
+        pos, a, b, ll = scoring(data, pos, a, b, lo, hi, ucfg.polish_steps)
+    b0 = data.n / max(data.live_s, 1e-9)
+    ll0 = float(np.log(np.maximum(data.beta * b0, _TINY)).sum() - b0 * data.live_s)
+    if not len(pos):
+        b, ll = b0, ll0
+    pen = cfg.penalty(data.n)  # criterion_by_k: background only, and the model reported
+    crit = [-2.0 * ll0 + pen, -2.0 * ll + pen * (4 * len(pos) + 1)]
+    return _result(data, pos, a, b, ll, cfg, crit, isotope)
