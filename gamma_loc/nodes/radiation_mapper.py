@@ -85,8 +85,9 @@ PARAMETERS = [
     _ro("estimator", "fit", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
         "occupancy then also takes events and odometry) or 'map' (components)",
         choices=ESTIMATORS),
-    _ro("fit_obstacles", [0.0] * 0, "occupancy fit: known concrete boxes in the model, 6 values "
-        "each [xmin, ymin, zmin, xmax, ymax, zmax, ...]", (-1e4, 1e4), check=boxes_error),
+    ParamSpec("fit_obstacles", [0.0] * 0, "occupancy fit: known concrete boxes in the model "
+              "(read at start), 6 values each [xmin, ymin, zmin, xmax, ymax, zmax, ...]",
+              (-1e4, 1e4), check=boxes_error),
     _ro("mlem3d_isotopes", ["Cs-137"], "mlem3d, occupancy fit: isotopes (energy windows)",
         check=lambda v: energy_windows_error(v, "needs at least one isotope name")),
     _ro("mlem3d_camera_mount", [0.0] * 6,
