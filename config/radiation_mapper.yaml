@@ -13,6 +13,8 @@ radiation_mapper:
     max_sources: 10                             # per isotope
     publish_threshold: 0.5                      # voxels published on /radiation_map/voxels
     max_published_voxels: 500000
+    voxels_min_period: 2.0                      # s: at most one voxel cloud per 2 s (0: each update)
+    voxels_change_only: true                    # an unchanged cloud is not resent
     map_frame: map
     snapshot_path: ~/.ros/gamma_loc/radiation_map.npz   # '' disables persistence
     restore: true

@@ -2,7 +2,7 @@
 
 ``latched_qos``: reliable + transient local (images, dwell records, the map, goals, mission
 state: a late subscriber gets the last message(s)); ``reliable_qos``: reliable, volatile (the
-events stream).
+events stream); ``sensor_qos``: best effort, volatile (odometry subscriptions).
 """
 
 from __future__ import annotations
@@ -25,4 +25,17 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=durability,
+    )
+
+
+def sensor_qos(depth: int = 50) -> QoSProfile:
+    """Best effort, volatile: for a stream where only the newest sample matters (odometry).
+    A lost sample is not resent (a reliable writer would resend stale poses over a lossy link,
+    ahead of fresh ones), and a best-effort subscription also matches the best-effort odometry
+    publishers of most robot bases (a reliable one would not match them at all)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
     )

@@ -94,7 +94,7 @@ def test_config_dir_has_parameter_files():
         assert (CONFIG / f"{node}.yaml").is_file(), f"config/{node}.yaml missing"
     # every node that has a file is a real node with a built module; the rest are presets
     # of several nodes for `gamma-loc up --params` (checked like any other file below)
-    presets = {"gamma_loc", "multi_source"}
+    presets = {"gamma_loc", "multi_source", "two_host_link"}
     for f in PARAM_FILES:
         assert docs.declared_parameters(f.stem) is not None or f.stem in presets, f
 

@@ -46,6 +46,7 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_from_message
 from msg_adapters.mission import STATE_STATUS_NAME, goal_message, state_message
 from msg_adapters.pointcloud import PointCloudError
+from msg_adapters.qos import sensor_qos
 from msg_adapters.stamps import to_sec
 from msg_adapters.transforms import odometry_to_matrix
 
@@ -123,7 +124,8 @@ TOPICS = [
         "dwell sky images (peak direction for the bootstrap)", _DEPTH_16),
     TopicSpec("/radiation_map/estimates", "sensor_msgs/msg/PointCloud2", "sub",
         "the source table (msg_adapters.estimates): all the planner reads of the map", _DEPTH_1),
-    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "robot pose in map"),
+    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "robot pose in map",
+              "best effort, depth 50"),
     TopicSpec("/goal_pose", "geometry_msgs/msg/PoseStamped", "pub",
         "next waypoint (base_link goal in map)", _DEPTH_1),
     TopicSpec("/mission/state", "diagnostic_msgs/msg/DiagnosticArray", "pub",
@@ -168,7 +170,7 @@ class FimPlanner(Node):
         on_image = lambda m: self._on_dwells(dwells.add_image(m))  # noqa: E731
         self.create_subscription(Image, "/gamma_camera/image", on_image, inbound)
         self.create_subscription(PointCloud2, "/radiation_map/estimates", self._on_table, latched)
-        self.create_subscription(Odometry, "/odom", self._on_odom, 50)
+        self.create_subscription(Odometry, "/odom", self._on_odom, sensor_qos(50))
         self.create_service(Trigger, "~/reset", self._on_reset)
         # Waiting for the map and publishing the state run on wall time: the latency they cover
         # is processing, which does not speed up with simulated time.

@@ -42,6 +42,7 @@ from gamma_loc.nodes.common import (
 )
 from msg_adapters.dwell import dwell_to_messages
 from msg_adapters.events import pointcloud2_to_hits
+from msg_adapters.qos import sensor_qos
 from msg_adapters.stamps import to_sec
 from msg_adapters.transforms import odometry_to_matrix
 
@@ -137,7 +138,9 @@ TOPICS = [
         "list-mode events (DESIGN.md s.4)",
         "reliable, depth 100",
     ),
-    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "robot pose in map", "default, depth 50"),
+    TopicSpec(
+        "/odom", "nav_msgs/msg/Odometry", "sub", "robot pose in map", "best effort, depth 50"
+    ),
     TopicSpec(
         "/gamma_camera/image",
         "sensor_msgs/msg/Image",
@@ -182,7 +185,7 @@ class MlemImager(Node):
             PointCloud2, self.p["events_topic"], self._on_events, reliable_qos(100)
         )
         if not self.p["assume_static"]:
-            self.create_subscription(Odometry, self.p["odom_topic"], self._on_odom, 50)
+            self.create_subscription(Odometry, self.p["odom_topic"], self._on_odom, sensor_qos(50))
         self.jobs: queue.Queue[Dwell | None] = queue.Queue()
         self.busy = False
         self.last_dwell: dict[str, str] = {}

@@ -6,7 +6,8 @@ core runs in a ``gamma_loc.mapping.runner.MapperRunner`` (worker thread, snapsho
 update (mlem3d: suffix ``.mlem3d.npz``), reload on start, final save on shutdown). Published, all
 latched: the source table ``/radiation_map/estimates``, the voxels, and the table's RViz views
 (PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``), all stamped with the time of
-the newest data they include (the latest dwell's end). ``~/reset``, ``~/save``.
+the newest data they include (the latest dwell's end); the voxels only when changed and at most
+once per ``voxels_min_period`` (docs/ros.md, "Two hosts"). ``~/reset``, ``~/save``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ from gamma_loc.nodes.common import (
 from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
-from msg_adapters.pointcloud import array_to_pointcloud2
+from msg_adapters.map_policy import ThrottledVoxelPublisher, VoxelThrottle
+from msg_adapters.qos import sensor_qos
 from msg_adapters.stamps import from_sec, to_sec
 from msg_adapters.transforms import odometry_to_matrix
 
@@ -71,6 +73,9 @@ PARAMETERS = [
     ParamSpec("publish_threshold", 0.5, "publish voxels with m_p >= this", (0.0, 1.0)),
     ParamSpec("max_published_voxels", 500_000,
               "cap on the voxel cloud; the most probable voxels are kept", (1, 1e8)),
+    _ro("voxels_min_period", 0.0, "voxels: at most one cloud per this many s, the newest "
+        "sent when it ends (0: every update; msg_adapters.map_policy)", (0.0, 3600.0)),
+    _ro("voxels_change_only", False, "voxels: a cloud equal to the last one sent is not resent"),
     _ro("map_frame", "map", "frame of the published map"),
     _ro("snapshot_path", DEFAULT_SNAPSHOT,
         "map snapshot written after each dwell and reloaded on start ('' disables)"),
@@ -122,7 +127,7 @@ TOPICS = [
     TopicSpec("/gamma_camera/events", "sensor_msgs/msg/PointCloud2", "sub",
               "mode mlem3d: list-mode events", "reliable, depth 100"),
     TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mode mlem3d: robot pose in map",
-              "default, depth 50"),
+              "best effort, depth 50"),
 ]  # fmt: skip
 
 
@@ -140,7 +145,13 @@ class RadiationMapper(Node):
         self.bad_messages = 0
         self._publish_lock = threading.Lock()
         latched = latched_qos(1)
-        self.pub_voxels = self.create_publisher(PointCloud2, "/radiation_map/voxels", latched)
+        throttle = VoxelThrottle(self.p["voxels_min_period"], self.p["voxels_change_only"])
+        self.voxels = ThrottledVoxelPublisher(
+            self.create_publisher(PointCloud2, "/radiation_map/voxels", latched), throttle,
+            lambda: self.get_clock().now().nanoseconds * 1e-9, self.p["map_frame"],
+        )  # fmt: skip
+        if throttle.min_period_s > 0:
+            self.create_timer(min(1.0, throttle.min_period_s / 4), self.voxels.flush)
         self.pub_estimates = self.create_publisher(
             PointCloud2, "/radiation_map/estimates", latched
         )
@@ -168,7 +179,7 @@ class RadiationMapper(Node):
         else:
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
-            self.create_subscription(Odometry, odom, self._on_odom, 50)
+            self.create_subscription(Odometry, odom, self._on_odom, sensor_qos(50))
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
@@ -231,7 +242,7 @@ class RadiationMapper(Node):
         )
         with self._publish_lock:
             stamp = self.get_clock().now().to_msg() if t_data is None else from_sec(t_data)
-            self.pub_voxels.publish(array_to_pointcloud2(points, frame_id=frame, stamp=stamp))
+            self.voxels.publish(points, stamp)
             self.pub_estimates.publish(estimates_message(table, frame, stamp))
             self.pub_sources.publish(poses_message(table, frame, stamp))
             self.pub_markers.publish(markers_message(table, frame, stamp))
