@@ -11,6 +11,9 @@ and exits 1.
     --serial DEV   a serial line
     --replay BAG   a rosbag2 (``gamma-loc play`` with /clock, nodes on use_sim_time) or a
                    ``.plm[.gz]`` recording (the driver's file transport)
+
+``--only driver,imager`` / ``--except mapper,planner`` start a subset, so that the same command
+serves the robot and the base station of a two-host deployment (docs/ros.md, "Two hosts").
 """
 
 from __future__ import annotations
@@ -86,6 +89,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--stop-timeout", type=float, default=10.0, help="seconds each node gets to stop (SIGINT)"
     )
+    choice = parser.add_mutually_exclusive_group()
+    names = ", ".join(NODE_ALIASES)
+    choice.add_argument("--only", type=_names, metavar="A,B", help=f"start only these ({names})")
+    choice.add_argument("--except", dest="exclude", type=_names, metavar="A,B",
+                        help="start all but these")  # fmt: skip
 
 
 def _free_port() -> int:
@@ -151,6 +159,42 @@ def _bag_topics(path: Path) -> list[str]:
         return [t.name for t in bag_topics(path)]
     except BagError as err:
         raise CliError(str(err)) from None
+
+
+# Short names for --only / --except (the full process names work as well).
+NODE_ALIASES = {
+    "camera": "sim_camera", "driver": "camera_driver", "imager": "mlem_imager",
+    "mapper": "radiation_mapper", "planner": "fim_planner", "robot": "sim_robot",
+}  # fmt: skip
+
+
+def _names(text: str) -> list[str]:
+    known = {*NODE_ALIASES.values(), "play"}
+    names = [NODE_ALIASES.get(n.strip(), n.strip()) for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in known]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected names from {', '.join([*NODE_ALIASES, *sorted(known)])}"
+        )
+    return names
+
+
+def select_processes(specs: list[Any], args: argparse.Namespace) -> list[Any]:
+    """The processes ``--only`` / ``--except`` keep. The simulated camera serves the driver on
+    this host's loopback: with --sim the two go together."""
+    only, exclude = getattr(args, "only", None), getattr(args, "exclude", None)
+    if not only and not exclude:
+        return specs
+    if only:
+        kept = [s for s in specs if s.name in only]
+    else:
+        kept = [s for s in specs if s.name not in exclude]
+    names = {s.name for s in kept}
+    if args.sim and len(names & {"sim_camera", "camera_driver"}) == 1:
+        raise CliError("--sim: sim_camera (camera) and camera_driver (driver) run on one host")
+    if not kept:
+        raise CliError("--only / --except leave no process to start")
+    return kept
 
 
 def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
@@ -257,7 +301,7 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
     for node in nodes:
         files = [ng.default_params_file(node), scenario_file, *args.params, mode_file]
         specs.append(ProcessSpec(node, ng.node_command(node, [f for f in files if f is not None])))
-    return specs
+    return select_processes(specs, args)
 
 
 def run(args: argparse.Namespace) -> int:
