@@ -6,7 +6,8 @@ core runs in a ``gamma_loc.mapping.runner.MapperRunner`` (worker thread, snapsho
 update (mlem3d: suffix ``.mlem3d.npz``), reload on start, final save on shutdown). Published, all
 latched: the source table ``/radiation_map/estimates``, the voxels, and the table's RViz views
 (PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``), all stamped with the time of
-the newest data they include (the latest dwell's end). ``~/reset``, ``~/save``.
+the newest data they include (the latest dwell's end); the voxels only when changed and at most
+once per ``voxels_min_period`` (docs/ros.md, "Two hosts"). ``~/reset``, ``~/save``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
@@ -39,7 +41,8 @@ from gamma_loc.nodes.common import (
 from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
-from msg_adapters.pointcloud import array_to_pointcloud2
+from msg_adapters.map_policy import ThrottledVoxelPublisher, VoxelThrottle
+from msg_adapters.qos import sensor_qos
 from msg_adapters.stamps import from_sec, to_sec
 from msg_adapters.transforms import odometry_to_matrix
 
@@ -72,6 +75,9 @@ PARAMETERS = [
     ParamSpec("publish_threshold", 0.5, "publish voxels with m_p >= this", (0.0, 1.0)),
     ParamSpec("max_published_voxels", 500_000,
               "cap on the voxel cloud; the most probable voxels are kept", (1, 1e8)),
+    _ro("voxels_min_period", 0.0, "voxels: at most one cloud per this many s, the newest "
+        "sent when it ends (0: every update; msg_adapters.map_policy)", (0.0, 3600.0)),
+    _ro("voxels_change_only", False, "voxels: a cloud equal to the last one sent is not resent"),
     _ro("map_frame", "map", "frame of the published map"),
     _ro("snapshot_path", DEFAULT_SNAPSHOT,
         "map snapshot written after each dwell and reloaded on start ('' disables)"),
@@ -99,12 +105,10 @@ PARAMETERS = [
     _ro("mlem3d_levels", 3, "mlem3d: refinements (each halves the voxel)", (0, 6)),
     _ro("mlem3d_iterations", 20, "mlem3d: MLEM iterations on the coarse grid", (1, 1000)),
     _ro("mlem3d_fine_iterations", 15, "mlem3d: MLEM iterations per refinement", (1, 1000)),
-    _ro("mlem3d_max_events", 20000, "mlem3d: most events in the 3D MLEM (the fit: all)",
-        (100, 1e7)),
+    _ro("mlem3d_max_events", 20000, "mlem3d: most events in the 3D MLEM (fit: all)", (100, 1e7)),
     _ro("mlem3d_update_period", 10.0, "mlem3d: seconds between reconstructions", (0.5, 3600.0)),
     _ro("fit_max_sources", 6, "mlem3d: most point sources fitted per isotope", (1, 50)),
-    _ro("fit_criterion", "bic", "mlem3d: number of sources by 'bic' or 'aic'",
-        choices=("bic", "aic")),
+    _ro("fit_criterion", "bic", "mlem3d: sources counted by bic or aic", choices=("bic", "aic")),
 ]  # fmt: skip
 
 _LATCHED_1 = "reliable, transient local, depth 1"
@@ -129,7 +133,7 @@ TOPICS = [
     TopicSpec("/gamma_camera/events", "sensor_msgs/msg/PointCloud2", "sub",
               "mlem3d, or estimator fit: list-mode events", "reliable, depth 100"),
     TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mlem3d, estimator fit: robot pose in map",
-              "default, depth 50"),
+              "best effort, depth 50"),
 ]  # fmt: skip
 
 
@@ -147,10 +151,15 @@ class RadiationMapper(Node):
         self.bad_messages = 0
         self._publish_lock = threading.Lock()
         latched = latched_qos(1)
-        self.pub_voxels = self.create_publisher(PointCloud2, "/radiation_map/voxels", latched)
-        self.pub_estimates = self.create_publisher(
-            PointCloud2, "/radiation_map/estimates", latched
-        )
+        throttle = VoxelThrottle(self.p["voxels_min_period"], self.p["voxels_change_only"])
+        self.voxels = ThrottledVoxelPublisher(
+            self.create_publisher(PointCloud2, "/radiation_map/voxels", latched), throttle,
+            lambda: self.get_clock().now().nanoseconds * 1e-9, self.p["map_frame"],
+        )  # fmt: skip
+        if throttle.min_period_s > 0:
+            self.create_timer(min(1.0, throttle.min_period_s / 4), self.voxels.flush)
+        estimates = "/radiation_map/estimates"
+        self.pub_estimates = self.create_publisher(PointCloud2, estimates, latched)
         self.pub_sources = self.create_publisher(PoseArray, "/radiation_map/sources", latched)
         self.pub_markers = self.create_publisher(MarkerArray, "/radiation_map/markers", latched)
         self._subscribe_inputs()
@@ -175,7 +184,7 @@ class RadiationMapper(Node):
         if self.core.inputs == "events" or getattr(self.core, "takes_events", False):
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
-            self.create_subscription(Odometry, odom, self._on_odom, 50)
+            self.create_subscription(Odometry, odom, self._on_odom, sensor_qos(50))
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
@@ -218,12 +227,11 @@ class RadiationMapper(Node):
 
     # ---- output ------------------------------------------------------------------------------
     def selection(self) -> SourceSelection:
+        value = lambda name: self.get_parameter(name).value  # noqa: E731 (read at each call)
         return SourceSelection(
-            threshold=float(self.get_parameter("source_threshold").value),
-            relative=float(self.get_parameter("source_relative_threshold").value),
-            min_voxels=int(self.get_parameter("min_source_voxels").value),
-            max_sources=int(self.get_parameter("max_sources").value),
-        )
+            float(value("source_threshold")), float(value("source_relative_threshold")),
+            int(value("min_source_voxels")), int(value("max_sources")),
+        )  # fmt: skip
 
     def publish(self) -> None:
         """The table, the voxels, and the table's RViz views, all stamped with the newest data
@@ -238,14 +246,12 @@ class RadiationMapper(Node):
         )
         with self._publish_lock:
             stamp = self.get_clock().now().to_msg() if t_data is None else from_sec(t_data)
-            self.pub_voxels.publish(array_to_pointcloud2(points, frame_id=frame, stamp=stamp))
+            self.voxels.publish(points, stamp)
             self.pub_estimates.publish(estimates_message(table, frame, stamp))
             self.pub_sources.publish(poses_message(table, frame, stamp))
             self.pub_markers.publish(markers_message(table, frame, stamp))
 
     def _republish_later(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-
         # Thresholds changed at run time: republish once the new values are in place.
         if self._republish_timer is None:
             self._republish_timer = self.create_timer(0.05, self._republish_once)
@@ -269,16 +275,15 @@ class RadiationMapper(Node):
     def _on_save(self, request, response):
         path = self.runner.snapshot
         if path is None:
-            response.success = False
-            response.message = "snapshot_path is empty: saving is disabled"
+            response.success, response.message = False, "snapshot_path is empty: saving is off"
             return response
         try:
             dt = self.runner.save()
         except OSError as err:
             response.success, response.message = False, f"{path}: {err}"
             return response
-        response.success = True
-        response.message = f"saved {path} ({self.core.summary()}, {dt * 1e3:.0f} ms)"
+        summary = f"{self.core.summary()}, {dt * 1e3:.0f} ms"
+        response.success, response.message = True, f"saved {path} ({summary})"
         return response
 
     def close(self) -> None:
