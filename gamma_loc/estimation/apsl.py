@@ -345,9 +345,10 @@ def refit(
     return _result(data, pos, a, bkg, ll, cfg, [-2.0 * ll + pen * (4 * len(pos) + 1)], isotope)
 
 
-def _result(data, pos, a, bkg, ll, cfg, crit, isotope) -> FitResult:
+def _result(data, pos, a, bkg, ll, cfg, crit, isotope, info=None) -> FitResult:
+    """The result at (pos, a, bkg); ``info``: its Fisher information if already computed."""
     k = len(pos)
-    info = fisher_information(data, pos, a, bkg)
+    info = fisher_information(data, pos, a, bkg) if info is None else info
     try:
         cov = np.linalg.pinv(info, rcond=1e-12, hermitian=True)
     except np.linalg.LinAlgError:

@@ -57,7 +57,7 @@ class UpdateConfig:
     fit: FitConfig = field(default_factory=FitConfig)
     max_fit_events: int = 8000  # stage 1's subset (0: all events)
     search_steps: int = 12  # stage 1's Fisher-scoring passes over the subset, per model
-    polish_steps: int = 3  # stage 2's Fisher-scoring passes over all events
+    polish_steps: int = 2  # stage 2's Fisher-scoring passes over all events
     seed_merge_m: float = 0.3  # a seed this close to a source of the model is that source
 
     def __post_init__(self) -> None:
@@ -101,34 +101,40 @@ def _pass(data: ListModeData, pos: np.ndarray, a_bq: np.ndarray, b: float):
 
 def scoring(data: ListModeData, pos, a_bq, b, lo, hi, steps: int, max_move_m: float = 0.5):
     """Fisher scoring (Newton's method with the sample Fisher information for the Hessian):
-    at most ``steps`` passes over ``data``; a step that lowers ln L is halved, no source moves
-    more than ``max_move_m`` per step. Returns (pos, a, b, ln L)."""
+    at most ``steps`` passes over ``data``. The step is damped: a step that lowers ln L is
+    halved, and the damping is kept for the next steps (the sample information can
+    underestimate the curvature of a sharp kernel, and the plain step then overshoots back and
+    forth); no source moves more than ``max_move_m`` per step. It ends when the step's
+    predicted gain is below 0.01 in ln L (nothing a figure could show). Returns (pos, a, b,
+    ln L, Fisher information at them; None when there is no source)."""
     pos = np.asarray(pos, float).reshape(-1, 3).copy()
     a = np.asarray(a_bq, float).copy()
     k = len(pos)
     if k == 0 or data.n == 0:
-        return pos, a, float(b), fit_activities(data, pos)[2] if k else math.nan
+        return pos, a, float(b), fit_activities(data, pos)[2] if k else math.nan, None
     ll, grad, info = _pass(data, pos, a, b)
-    for _ in range(steps):
-        step = np.linalg.lstsq(info + 1e-12 * np.eye(len(grad)), grad, rcond=1e-12)[0]
-        move = np.linalg.norm(step[: 3 * k].reshape(k, 3), axis=1).max()
+    damping = 1.0
+    passes = 1
+    while passes <= steps:
+        full = np.linalg.lstsq(info + 1e-12 * np.eye(len(grad)), grad, rcond=1e-12)[0]
+        move = np.linalg.norm(full[: 3 * k].reshape(k, 3), axis=1).max()
         if move > max_move_m:
-            step *= max_move_m / move
-        for _half in range(6):
-            p_new = np.clip(pos + step[: 3 * k].reshape(k, 3), lo, hi)
-            a_new = np.maximum(a + step[3 * k : 4 * k] * UCI_TO_BQ, 1.0)
-            b_new = max(b + step[4 * k], 0.0)
-            ll_new, g_new, i_new = _pass(data, p_new, a_new, b_new)
-            if ll_new >= ll - 1e-9 * abs(ll):
+            full *= max_move_m / move
+        step = damping * full
+        if 0.5 * float(grad @ step) < 0.01:
+            break
+        p_new = np.clip(pos + step[: 3 * k].reshape(k, 3), lo, hi)
+        a_new = np.maximum(a + step[3 * k : 4 * k] * UCI_TO_BQ, 1.0)
+        b_new = max(b + step[4 * k], 0.0)
+        ll_new, g_new, i_new = _pass(data, p_new, a_new, b_new)
+        passes += 1
+        if ll_new < ll:
+            damping /= 2
+            if damping < 1e-3:
                 break
-            step = step / 2
-        else:
-            break
-        converged = ll_new - ll < 0.01  # ln L units: nothing a figure could show
+            continue
         pos, a, b, ll, grad, info = p_new, a_new, b_new, ll_new, g_new, i_new
-        if converged:
-            break
-    return pos, a, float(b), ll
+    return pos, a, float(b), ll, info
 
 
 def _distinct_seeds(seeds: np.ndarray, model: np.ndarray, merge_m: float) -> np.ndarray:
@@ -153,7 +159,7 @@ def _search(sub: ListModeData, init, lo, hi, cfg: FitConfig, off_path, steps: in
     crit = [-2.0 * ll0 + pen]
     while len(pos):
         a, b, _ = fit_activities(sub, pos)
-        pos, a, b, ll = scoring(sub, pos, np.maximum(a, 1.0), b, lo, hi, steps)
+        pos, a, b, ll, _ = scoring(sub, pos, np.maximum(a, 1.0), b, lo, hi, steps)
         ok = (a > 0) & off_path(pos) & _significant(sub, pos, a, b, sig_cfg)
         d = np.linalg.norm(pos[:, None] - pos[None, :], axis=2) + np.eye(len(pos)) * 1e9
         close = d.min() < cfg.min_separation_m
@@ -221,12 +227,13 @@ def fit_update(
         if len(picked):
             init = np.concatenate([pos, picked[:room]])
             pos, a, b, crit = _search(sub, init, lo, hi, cfg, off_path, steps, n_all)
+    info = None
     if len(pos):  # the subset's activities and background are in the same units (Bq, 1/s)
-        pos, a, b, ll = scoring(data, pos, a, b, lo, hi, ucfg.polish_steps)
+        pos, a, b, ll, info = scoring(data, pos, a, b, lo, hi, ucfg.polish_steps)
     b0 = data.n / max(data.live_s, 1e-9)
     ll0 = float(np.log(np.maximum(data.beta * b0, _TINY)).sum() - b0 * data.live_s)
     if not len(pos):
         b, ll = b0, ll0
     pen = cfg.penalty(data.n)  # criterion_by_k: background only, and the model reported
     crit = [-2.0 * ll0 + pen, -2.0 * ll + pen * (4 * len(pos) + 1)]
-    return _result(data, pos, a, b, ll, cfg, crit, isotope)
+    return _result(data, pos, a, b, ll, cfg, crit, isotope, info)

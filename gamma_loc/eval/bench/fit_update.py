@@ -6,8 +6,9 @@ previous fit and a map component as seeds, the search on a stratified subset of 
 <= 2 s for 100k events.
 
 Data: a 500 uCi-like point source seen from 8 stationary dwells 2-5 m away, with cones drawn
-from the model's own kernel (each cone's half-angle is the angle to the source plus a Gaussian
-error of its sigma, 3-6 deg; 10 % background cones point anywhere): any number of independent
+from the model's own ring profile (each cone's half-angle is the angle to the source plus an
+error of the model's core-and-tail profile for its sigma, 3-6 deg; 10 % background cones point
+anywhere): any number of independent
 events in a second, where the Monte Carlo camera takes minutes per thousand.
 
 Reference on the same data and seeds: the fit as it was before (``apsl.refit``: activities by
@@ -63,7 +64,9 @@ def synthetic_data(n_events: int, seed: int = 0) -> ListModeData:
     e1 = _unit(np.cross(to_src, helper))
     e2 = np.cross(to_src, e1)
     phi = rng.uniform(0, 2 * np.pi, n_events)
-    t_true = theta + rng.normal(0.0, 1.0, n_events) * sigma
+    # the ring profile of the system model (ModelSettings: core 1.2 sigma, 22 % tail of 7 sigma)
+    width = np.where(rng.random(n_events) < 0.22, 7.0, 1.2) * sigma
+    t_true = theta + rng.normal(0.0, 1.0, n_events) * width
     axis = np.cos(t_true)[:, None] * to_src + np.sin(t_true)[:, None] * (
         np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
     )
