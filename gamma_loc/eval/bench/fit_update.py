@@ -48,7 +48,9 @@ def synthetic_data(n_events: int, seed: int = 0) -> ListModeData:
     k = 8
     ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
     dist = np.linspace(2.0, 5.0, k)
-    cams = SOURCE + np.stack([dist * np.cos(ang), dist * np.sin(ang), 0.3 * np.sin(ang)], 1)
+    # camera heights 0.3-0.9 m above the source: a dwell at the source's height puts a kink (the
+    # crystal's projected area, |w_z|) into the sensitivity right at the optimum
+    cams = SOURCE + np.stack([dist * np.cos(ang), dist * np.sin(ang), 0.6 + 0.3 * np.sin(ang)], 1)
     poses = [make_pose(c, rpy_to_matrix(0.0, 0.0, a)) for c, a in zip(cams, ang, strict=True)]
     # events per dwell as the sensitivity would have them (~1/r^2), every dwell 60 s
     w = 1.0 / dist**2
