@@ -9,19 +9,23 @@ when a caller has no seed). Three stages:
 1. **Search, on a capped subset** of at most ``max_fit_events`` events (stratified: every
    (n / M)-th event in arrival order, so every dwell and every part of the path keeps its
    share; the trajectory's live time is scaled by the same fraction, so activities and the
-   background keep their units). The model is the previous sources plus every seed farther
-   than ``seed_merge_m`` from them, at most ``max_sources``; it is refined jointly
-   (Fisher scoring, :func:`scoring`) and sources are dropped, the weakest
-   first, until every one is significant (activity / Fisher sigma >= ``min_significance``),
-   off the camera's path, separated by ``min_separation_m``, *and* (``criterion``, BIC by
-   default) worth its four parameters; significance and criterion are judged as all n events
-   would give them (information x n / M), so that a weak source is not lost to the subset. A
-   new seed joins the model only if one pass over the subset (the additive step's gain,
-   :mod:`gamma_loc.estimation.scan`) says it could pay for its parameters. This is where K is
-   chosen.
-2. **Polish, on all events**: ``polish_steps`` Fisher-scoring steps (one pass over the events
-   each: score, sample Fisher information, log-likelihood; a step that lowers ln L is halved),
-   so the estimate has the precision of all the data, not of the subset.
+   background keep their units). The model starts as the previous sources; it is refined
+   jointly (Fisher scoring, :func:`scoring`) and sources are dropped, the weakest first, until
+   every one is significant (activity / Fisher sigma >= ``min_significance``), no satellite
+   of a much stronger neighbour (:func:`satellites`), off the camera's path, separated by
+   ``min_separation_m``, *and* (``criterion``, BIC by default) worth its four parameters;
+   significance and criterion are judged as all n events would give them (information x
+   n / M), so that a weak source is not lost to the subset. Then every seed farther than
+   ``seed_merge_m`` from the model's sources is tested by one pass over the subset (the
+   additive step's gain, :mod:`gamma_loc.estimation.scan`); those that could pay for their
+   parameters join, at most ``max_sources`` in all, and the model is refined and pruned again.
+   This is where K is chosen.
+2. **Polish, on all events**: at most ``polish_steps`` damped Fisher-scoring steps (one pass
+   over the events each: score, sample Fisher information, log-likelihood), so the estimate
+   has the precision of all the data, not of the subset. Limit: a source at the height of a
+   dwell sits on a kink of the model's sensitivity (the crystal's projected area, |w_z|);
+   there scoring may make no progress and the estimate stays the subset's (its error within
+   the subset's sigma, sqrt(n / M) x the reported one).
 3. **Covariance**: the inverse sample Fisher information of all events at the result.
 
 Cost per update: stage 1 is bounded by ``max_fit_events`` x (L-BFGS-B evaluations) x K, stage
@@ -137,6 +141,18 @@ def scoring(data: ListModeData, pos, a_bq, b, lo, hi, steps: int, max_move_m: fl
     return pos, a, float(b), ll, info
 
 
+def satellites(pos: np.ndarray, counts: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """Per source: within ``satellite_radius_m`` of one with ``satellite_ratio`` x its expected
+    counts. Next to a very strong source the model's small errors (ring profile, response)
+    leave residuals that a weak extra "source" nearby soaks up; criterion and significance,
+    which assume an exact model, would accept it."""
+    if cfg.satellite_radius_m <= 0 or len(pos) < 2:
+        return np.zeros(len(pos), dtype=bool)
+    d = np.linalg.norm(pos[:, None] - pos[None, :], axis=2) + np.eye(len(pos)) * 1e9
+    stronger = counts[None, :] >= cfg.satellite_ratio * counts[:, None]
+    return np.any((d < cfg.satellite_radius_m) & stronger, axis=1)
+
+
 def _distinct_seeds(seeds: np.ndarray, model: np.ndarray, merge_m: float) -> np.ndarray:
     out: list[np.ndarray] = []
     for s in seeds:
@@ -161,6 +177,7 @@ def _search(sub: ListModeData, init, lo, hi, cfg: FitConfig, off_path, steps: in
         a, b, _ = fit_activities(sub, pos)
         pos, a, b, ll, _ = scoring(sub, pos, np.maximum(a, 1.0), b, lo, hi, steps)
         ok = (a > 0) & off_path(pos) & _significant(sub, pos, a, b, sig_cfg)
+        ok &= ~satellites(pos, a * sub.sensitivity(pos), cfg)
         d = np.linalg.norm(pos[:, None] - pos[None, :], axis=2) + np.eye(len(pos)) * 1e9
         close = d.min() < cfg.min_separation_m
         worth = np.ones(len(pos), bool)

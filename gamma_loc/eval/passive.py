@@ -30,6 +30,7 @@ from gamma_loc.eval.sensor import ExtractionSettings, MappingSensor, window_coun
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.pipeline import resolve_window
+from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 
 DEFAULT_TESTS = ("table1_1sm", "table1_2sm", "table1_3sm", "table1_4lg")
 
@@ -104,6 +105,17 @@ def _test_key(name: str) -> int:
     return zlib.crc32(name.encode())
 
 
+def _known_scene_fit(sensor: MappingSensor, test: PassiveTest, iso: str, components):
+    """The same fit with the scenario's obstacles in the model (the known-scene figure)."""
+    store = sensor.listmode[iso]
+    if not store.n or not components:
+        return []
+    fitter = SourceFitter(test.bounds, EstimatorSettings(obstacles=tuple(test.world.obstacles)))
+    seeds = np.array([c.position for c in components]).reshape(-1, 3)
+    fitter.fit(store.data(), seeds, iso)
+    return fitter.estimates(iso)
+
+
 def run_passive_trial(task: PassiveTask) -> dict:
     """Our map and the baseline on one simulated run of a Table I test."""
     t_wall = time.perf_counter()
@@ -145,16 +157,18 @@ def run_passive_trial(task: PassiveTask) -> dict:
     for iso in test.isotopes:
         idx = [i for i, src in enumerate(test.sources) if src.isotope == iso]
         truth = np.array([test.sources[i].position for i in idx])
-        ours = sensor.sources(iso)
+        ours = sensor.sources(iso)  # the fit, no scene knowledge
         node = sensor.sources(iso, NODE_EXTRACTION)
+        components = sensor.map_sources(iso)
+        scene = _known_scene_fit(sensor, test, iso, components)
         base = filters[iso].estimates(iso)
         extra["ours"] += max(0, len(ours) - len(idx))
         extra["baseline"] += max(0, len(base) - len(idx))
         matches = [
             match_isotope(truth, np.array([e.position for e in found]).reshape(-1, 3))
-            for found in (ours, node, base)
+            for found in (ours, node, base, components, scene)
         ]
-        for m_o, m_n, m_b in zip(*matches, strict=True):
+        for m_o, m_n, m_b, m_c, m_s in zip(*matches, strict=True):
             i = idx[m_o.truth_index]
             src = test.sources[i]
             o = None if m_o.estimate_index is None else ours[m_o.estimate_index]
@@ -166,6 +180,8 @@ def run_passive_trial(task: PassiveTask) -> dict:
                 "error_m": m_o.error_m,
                 "baseline_error_m": m_b.error_m,
                 "error_m_node_rule": m_n.error_m,
+                "error_m_map": m_c.error_m,  # the paper's estimate: the map's component
+                "error_m_known_scene": m_s.error_m,  # the fit with the scene's boxes
                 "estimate": None if o is None else [float(v) for v in o.position],
                 "spread_m": None if o is None else float(o.spread_m),
                 "baseline_estimate": None if b is None else [float(v) for v in b.position],
@@ -208,6 +224,8 @@ def summarize(records: list[dict]) -> dict:
             mean, std, missed = _stats([r["sources"][i]["error_m"] for r in runs])
             bmean, bstd, bmissed = _stats([r["sources"][i]["baseline_error_m"] for r in runs])
             nmean, _, nmissed = _stats([r["sources"][i]["error_m_node_rule"] for r in runs])
+            cmean, _, cmissed = _stats([r["sources"][i].get("error_m_map") for r in runs])
+            smean, _, smissed = _stats([r["sources"][i].get("error_m_known_scene") for r in runs])
             row = {
                 "isotope": src["isotope"],
                 "activity_uCi": src["activity_uCi"],
@@ -220,6 +238,10 @@ def summarize(records: list[dict]) -> dict:
                 "baseline_missed": bmissed,
                 "error_m_node_rule": nmean,
                 "node_rule_missed": nmissed,
+                "error_m_map": cmean,
+                "map_missed": cmissed,
+                "error_m_known_scene": smean,
+                "known_scene_missed": smissed,
             }
             if i < len(paper) and paper[i][0] == src["isotope"]:
                 row["paper"] = {
@@ -230,7 +252,9 @@ def summarize(records: list[dict]) -> dict:
             rows.append(row)
         ours = mean_error([r["error_m"] for r in rows])
         base = mean_error([r["baseline_error_m"] for r in rows])
+        known = mean_error([r["error_m_known_scene"] for r in rows])
         tests[name] = {
+            "known_scene_mean_error_m": known,
             "path": runs[0]["path"],
             "dwells": runs[0]["dwells"],
             "trials": len(runs),
@@ -244,6 +268,9 @@ def summarize(records: list[dict]) -> dict:
         "tests": tests,
         "mean_error_m": mean_error([r["error_m"] for r in all_rows]),
         "baseline_mean_error_m": mean_error([r["baseline_error_m"] for r in all_rows]),
+        "known_scene_mean_error_m": mean_error([r["error_m_known_scene"] for r in all_rows]),
+        "map_mean_error_m": mean_error([r["error_m_map"] for r in all_rows]),
+        "missed": sum(r["missed"] for r in all_rows),
         "paper": {"mean_error_m": 0.263, "baseline_mean_error_m": 1.120},
     }
 
@@ -255,9 +282,9 @@ def _m(v: float | None, digits: int = 3) -> str:
 def markdown_table(summary: dict) -> str:
     """Table I layout: ours (mean over trials) beside the paper's three columns."""
     lines = [
-        "| Test | Path (dwells) | Source (µCi) | Baseline, ours | Map, ours | "
-        "Paper baseline / experiment / simulation |",
-        "|---|---|---|---|---|---|",
+        "| Test | Path (dwells) | Source (µCi) | Baseline, ours | Fit, ours | "
+        "Fit, known scene | Map component | Paper baseline / experiment / simulation |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, t in summary["tests"].items():
         for k, row in enumerate(t["sources"]):
@@ -276,11 +303,14 @@ def markdown_table(summary: dict) -> str:
                 f"{path} | "
                 f"{row['isotope']} ({row['activity_uCi']:g}) | "
                 f"{_m(row['baseline_error_m'])} ± {_m(row['baseline_error_m_std'])}{bmiss} | "
-                f"{_m(row['error_m'])} ± {_m(row['error_m_std'])}{miss} | {paper} |"
+                f"{_m(row['error_m'])} ± {_m(row['error_m_std'])}{miss} | "
+                f"{_m(row.get('error_m_known_scene'))} | {_m(row.get('error_m_map'))} | {paper} |"
             )
     lines.append(
         f"| **mean** | | | {_m(summary['baseline_mean_error_m'])} | "
-        f"{_m(summary['mean_error_m'])} | {summary['paper']['baseline_mean_error_m']:.3f} / "
+        f"{_m(summary['mean_error_m'])} | {_m(summary.get('known_scene_mean_error_m'))} | "
+        f"{_m(summary.get('map_mean_error_m'))} | "
+        f"{summary['paper']['baseline_mean_error_m']:.3f} / "
         f"{summary['paper']['mean_error_m']:.3f} / - |"
     )
     return "\n".join(lines) + "\n"
