@@ -6,8 +6,9 @@ previous fit and a map component as seeds, the search on a stratified subset of 
 <= 2 s for 100k events.
 
 Data: a 500 uCi-like point source seen from 8 stationary dwells 2-5 m away, with cones drawn
-from the model's own kernel (each cone's half-angle is the angle to the source plus a Gaussian
-error of its sigma, 3-6 deg; 10 % background cones point anywhere): any number of independent
+from the model's own ring profile (each cone's half-angle is the angle to the source plus an
+error of the model's core-and-tail profile for its sigma, 3-6 deg; 10 % background cones point
+anywhere): any number of independent
 events in a second, where the Monte Carlo camera takes minutes per thousand.
 
 Reference on the same data and seeds: the fit as it was before (``apsl.refit``: activities by
@@ -47,7 +48,9 @@ def synthetic_data(n_events: int, seed: int = 0) -> ListModeData:
     k = 8
     ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
     dist = np.linspace(2.0, 5.0, k)
-    cams = SOURCE + np.stack([dist * np.cos(ang), dist * np.sin(ang), 0.3 * np.sin(ang)], 1)
+    # camera heights 0.3-0.9 m above the source: a dwell at the source's height puts a kink (the
+    # crystal's projected area, |w_z|) into the sensitivity right at the optimum
+    cams = SOURCE + np.stack([dist * np.cos(ang), dist * np.sin(ang), 0.6 + 0.3 * np.sin(ang)], 1)
     poses = [make_pose(c, rpy_to_matrix(0.0, 0.0, a)) for c, a in zip(cams, ang, strict=True)]
     # events per dwell as the sensitivity would have them (~1/r^2), every dwell 60 s
     w = 1.0 / dist**2
@@ -63,7 +66,9 @@ def synthetic_data(n_events: int, seed: int = 0) -> ListModeData:
     e1 = _unit(np.cross(to_src, helper))
     e2 = np.cross(to_src, e1)
     phi = rng.uniform(0, 2 * np.pi, n_events)
-    t_true = theta + rng.normal(0.0, 1.0, n_events) * sigma
+    # the ring profile of the system model (ModelSettings: core 1.2 sigma, 22 % tail of 7 sigma)
+    width = np.where(rng.random(n_events) < 0.22, 7.0, 1.2) * sigma
+    t_true = theta + rng.normal(0.0, 1.0, n_events) * width
     axis = np.cos(t_true)[:, None] * to_src + np.sin(t_true)[:, None] * (
         np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
     )
