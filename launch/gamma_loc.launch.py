@@ -59,6 +59,18 @@ def _flag(context, name):
     return _arg(context, name).strip().lower() in TRUE
 
 
+def _check_params_file(path):
+    """A typo (unknown node or parameter, wrong type, out of range) stops the launch with one
+    line naming file, key and the closest valid name, as ``gamma-loc up --params`` does."""
+    from gamma_loc.errors import InputError
+    from gamma_loc.tooling.params_check import check_params_file
+
+    try:
+        check_params_file(Path(path))
+    except InputError as err:
+        raise RuntimeError(str(err)) from None
+
+
 def _transport_parameters(context):
     """camera_driver parameters that the transport arguments decide."""
     transport = _arg(context, "transport")
@@ -129,6 +141,8 @@ def _graph(context):
     else:
         overrides["camera_driver"].update(_transport_parameters(context))
     extra = _arg(context, "params_file")
+    if extra:
+        _check_params_file(extra)
     for node in nodes:
         parameters = []
         shipped = os.path.join(config, f"{node}.yaml")

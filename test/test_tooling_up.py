@@ -52,19 +52,33 @@ def _wait_exit(proc: ConsoleProcess, timeout: float) -> int | None:
 
 
 def test_rejected_parameter_stops_the_graph_with_the_reason(tmp_path):
+    # Passes the static check of the params file (each value in range); the planner's own
+    # start-up check finds the volume too small for its margin.
     bad = tmp_path / "bad.yaml"
-    bad.write_text("radiation_mapper:\n  ros__parameters:\n    voxel_size: 5.0\n")
-    args = ["up", "--udp", str(_free_udp_port()), "--no-planner", "--params", bad, "--fresh"]
+    bounds = "[0.0, 0.0, 0.0, 0.1, 0.1, 0.1]"
+    bad.write_text(f"fim_planner:\n  ros__parameters:\n    bounds: {bounds}\n")
+    args = ["up", "--udp", str(_free_udp_port()), "--params", bad, "--fresh"]
     with ConsoleProcess("gamma-loc", args) as up:
-        code = _wait_exit(up, 90)
+        code = _wait_exit(up, 120)
         out = up.output()
     assert code == 1, out[-3000:]
     pids = _started(out)
-    assert set(pids) == {"camera_driver", "mlem_imager", "radiation_mapper"}, out[-3000:]
+    assert set(pids) == {"camera_driver", "mlem_imager", "radiation_mapper", "fim_planner"}, out
     last = out.strip().splitlines()[-1]
-    assert last.startswith("gamma-loc up: error: radiation_mapper exited with code 2"), last
-    assert "voxel_size" in last and "stopped the others" in last, last
+    assert last.startswith("gamma-loc up: error: fim_planner exited with code 2"), last
+    assert "bounds" in last and "stopped the others" in last, last
+    assert "Traceback" not in out and "KeyboardInterrupt" not in out, out[-3000:]
     assert _wait_gone(pids.values()) == [], "children left running"
+
+
+def test_static_parameter_check_stops_before_anything_starts(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("radiation_mapper:\n  ros__parameters:\n    voxel_size: 5.0\n")
+    res = run_cli(["up", "--udp", str(_free_udp_port()), "--params", bad, "--fresh"], timeout=90)
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert "[up] started" not in res.stderr
+    line = res.stderr.strip()
+    assert line.count("\n") == 0 and "radiation_mapper.voxel_size" in line, line
 
 
 def test_killed_node_is_named_and_the_others_stop():

@@ -14,6 +14,7 @@ import argparse
 import importlib
 import importlib.util
 import sys
+from typing import NoReturn
 
 from gamma_loc.cli.errors import CliError
 
@@ -39,12 +40,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with README's error contract: one line on stderr, exit 2 (not the usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _top_parser() -> argparse.ArgumentParser:
     lines = []
     for name, (module, help_text) in COMMANDS.items():
         built = importlib.util.find_spec(module) is not None
         lines.append(f"  {name:<11} {help_text}{'' if built else '  [not built yet]'}")
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="gamma-loc",
         description="gamma_loc: 3D radioactive source localization with a Compton gamma camera.",
         epilog="commands:\n" + "\n".join(lines) + "\n\n'gamma-loc COMMAND --help' for details.",
@@ -76,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gamma-loc {name}: not built yet", file=sys.stderr)
         return 1
     module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"gamma-loc {name}", description=help_text)
+    parser = OneLineParser(prog=f"gamma-loc {name}", description=help_text)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     try:

@@ -162,10 +162,12 @@ def plan_setup(args: argparse.Namespace) -> DemoSetup:
         per_node.setdefault(node, {})["use_sim_time"] = True
     per_node["sim_robot"]["start"] = [float(v) for v in start]
     per_node["fim_planner"]["q0"] = float(q0)
+    from gamma_loc.tooling.params_check import check_node_values, declared
+
+    specs = declared(NODES)
     for node, values in (demo.get("nodes") or {}).items():
-        if node not in NODES or not isinstance(values, dict):
-            raise InputError(path, f"extra.demo.nodes.{node}: not a node of the demo")
-        per_node[node].update(values)
+        check_node_values(path, str(node), values or {}, specs, prefix="extra.demo.nodes.")
+        per_node[node].update(values or {})
     if args.step is not None:
         if args.step == "adaptive":
             per_node["fim_planner"]["step_mode"] = "adaptive"

@@ -92,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             player.close()
     total = sum(player.counts.values())
-    log(f"published {total} messages on {len(player.counts)} topics ({passes} full passes)")
+    looped = f" ({passes} full {'pass' if passes == 1 else 'passes'})" if args.loop else ""
+    log(f"published {total} messages on {len(player.counts)} topics{looped}")
     if args.json:
         json.dump({"bag": str(args.bag), "passes": passes, "messages": player.counts}, sys.stdout)
         sys.stdout.write("\n")

@@ -34,8 +34,10 @@ DEFAULT_SCENARIO = "cs137_room.yaml"
 
 def _host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT")
+    if not sep or not host or not port:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT, e.g. 192.168.1.20:9000")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: the port must be in 1..65535, got {port!r}")
     return host, int(port)
 
 
@@ -64,10 +66,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--scenario",
-        type=Path,
-        help=f"--sim: scenario YAML (default config/scenarios/{DEFAULT_SCENARIO})",
+        help=f"--sim: scenario YAML or bundled name, e.g. demo_short (default {DEFAULT_SCENARIO})",
     )
     parser.add_argument("--seed", type=int, default=0, help="--sim: Monte Carlo seed")
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        metavar="X",
+        help="--sim: run on simulated time, X times faster than the wall clock (/clock)",
+    )
     parser.add_argument(
         "--control-port", type=int, metavar="P", help="--tcp: control port (default P-1; 0: none)"
     )
@@ -95,20 +102,58 @@ def _free_port() -> int:
 
 
 def _scenario(args: argparse.Namespace) -> Any:
-    from gamma_loc.tooling.node_graph import config_dir
+    """(path, Scenario) from --scenario: a file or a bundled name, as ``simulate``/``demo``."""
+    from gamma_loc.sim.scenario import find_scenario, load_scenario
 
-    path = args.scenario
-    if path is None:
-        directory = config_dir()
-        path = directory / "scenarios" / DEFAULT_SCENARIO if directory else Path(DEFAULT_SCENARIO)
-    if not path.is_file():
-        raise InputError(path, "no such scenario file")
-    from gamma_loc.sim.scenario import load_scenario
-
+    name = args.scenario if args.scenario is not None else DEFAULT_SCENARIO
     try:
+        path = find_scenario(name)
         return path, load_scenario(path)
     except ValueError as err:  # ScenarioError names file and key
         raise CliError(str(err)) from None
+
+
+def _scenario_node_settings(scenario: Any, path: Path) -> dict[str, dict[str, Any]]:
+    """The scenario's ``extra.demo.nodes`` (the settings its runs are tuned for), checked
+    against the nodes' declared parameters like a params file."""
+    from gamma_loc.tooling.node_graph import NODES
+    from gamma_loc.tooling.params_check import check_node_values, declared
+
+    nodes = ((scenario.extra or {}).get("demo") or {}).get("nodes") or {}
+    if not isinstance(nodes, dict):
+        raise InputError(path, "extra.demo.nodes: expected a mapping of node: {param: value}")
+    specs = declared(NODES)
+    for node, values in nodes.items():
+        check_node_values(path, str(node), values or {}, specs, prefix="extra.demo.nodes.")
+    return {str(n): dict(v or {}) for n, v in nodes.items()}
+
+
+def _sim_parameters(
+    args: argparse.Namespace, scenario: Any, path: Path, mode_params: dict[str, dict]
+) -> dict[str, dict[str, Any]]:
+    """--sim: what the world implies, then the scenario's own node settings (users' --params
+    still win); with --time-scale every node on /clock."""
+    from gamma_loc.tooling import node_graph as ng
+
+    per_node = ng.scenario_parameters(scenario)
+    for node, values in _scenario_node_settings(scenario, path).items():
+        per_node.setdefault(node, {}).update(values)
+    if args.time_scale is not None:
+        if not 0 < args.time_scale <= 1000:
+            raise CliError(f"--time-scale must be in (0, 1000], got {args.time_scale:g}")
+        for node in ng.NODES:
+            mode_params[node]["use_sim_time"] = True
+    return per_node
+
+
+def _sim_clock_spec(args: argparse.Namespace) -> Any:
+    """--time-scale: a /clock publisher running simulated time that fast (as ``demo`` does)."""
+    import sys
+
+    from gamma_loc.tooling.supervisor import ProcessSpec
+
+    argv = [sys.executable, "-m", "gamma_loc.tooling.sim_clock", "--scale", f"{args.time_scale:g}"]
+    return ProcessSpec("clock", argv, description=f"/clock at {args.time_scale:g}x wall time")
 
 
 def _check_recording(path: Path) -> None:
@@ -119,29 +164,11 @@ def _check_recording(path: Path) -> None:
 
 
 def _check_params_file(path: Path) -> None:
-    """A ROS 2 params file: ``<node or /**>: {ros__parameters: {...}}`` sections. rcl would
-    refuse a malformed one only inside each node, each with a traceback."""
-    import yaml
+    """Every section a gamma_loc node, every key one of its declared parameters, every value of
+    the declared type and range: rcl would otherwise ignore a typo and run on the defaults."""
+    from gamma_loc.tooling.params_check import check_params_file
 
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(path, "not a text (YAML) file") from None
-    except OSError as err:
-        raise InputError(path, f"cannot read: {err.strerror or err}") from None
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise InputError(path, f"invalid YAML{where}: {problem}") from None
-    sections = data if isinstance(data, dict) else None
-    if not sections or not all(
-        isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict)
-        for v in sections.values()
-    ):
-        raise InputError(
-            path, "not a ROS 2 params file: expected '<node>: {ros__parameters: {...}}' sections"
-        )
+    check_params_file(path)  # InputError: file, key and the closest valid name
 
 
 def _bag_topics(path: Path) -> list[str]:
@@ -158,8 +185,8 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
     from gamma_loc.tooling import node_graph as ng
     from gamma_loc.tooling.supervisor import ProcessSpec
 
-    if args.scenario is not None and not args.sim:
-        raise CliError("--scenario needs --sim")
+    if (args.scenario is not None or args.time_scale is not None) and not args.sim:
+        raise CliError("--scenario and --time-scale need --sim")
     if args.control_port is not None and args.tcp is None:
         raise CliError("--control-port needs --tcp")
     for f in args.params:
@@ -176,7 +203,7 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
 
     if args.sim:
         scenario_path, scenario = _scenario(args)
-        scenario_params = ng.scenario_parameters(scenario)
+        scenario_params = _sim_parameters(args, scenario, scenario_path, mode_params)
         port, control = _free_port(), _free_port()
         extra.append(
             ProcessSpec(
@@ -191,12 +218,15 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
                         "--seed",
                         str(args.seed),
                     ),
+                    *(["--use-sim-time"] if args.time_scale is not None else []),
                 ],
                 description=f"{scenario_path.name}, serving 127.0.0.1:{port}",
             )
         )
         driver.update(transport="tcp", host="127.0.0.1", port=port, control_port=control)
         nodes.append("sim_robot")
+        if args.time_scale is not None:
+            extra.insert(0, _sim_clock_spec(args))
     elif args.tcp is not None:
         host, port = args.tcp
         control = port - 1 if args.control_port is None else args.control_port

@@ -240,6 +240,8 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    if _print_help(make_node, sys.argv[1:] if args is None else args[1:]):
+        return 0
     node = None
     try:
         try:
@@ -260,6 +262,25 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0
+
+
+def _print_help(make_node: Callable[[], Any], argv: list[str]) -> bool:
+    """``NODE --help`` (before any ``--ros-args``) prints usage and parameters, starts nothing."""
+    own = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if not {"-h", "--help"} & set(own):
+        return False
+    module = sys.modules.get(getattr(make_node, "__module__", ""), None)
+    name = getattr(module, "NODE_NAME", None) or getattr(module, "__name__", "node").split(".")[-1]
+    doc = (getattr(module, "__doc__", None) or "").strip().splitlines()
+    print(f"usage: {name} [--ros-args -p NAME:=VALUE ... --params-file FILE ...]")
+    if doc:
+        print(f"\n{doc[0]}")
+    params = getattr(module, "PARAMETERS", [])
+    if params:
+        print("\nparameters:")
+        for spec in params:
+            print(f"  {spec.name} ({spec.type_name}, {spec.default!r}): {spec.description}")
+    return True
 
 
 def _close(node) -> None:

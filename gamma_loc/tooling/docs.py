@@ -53,6 +53,18 @@ def node_tables() -> dict[str, tuple[list[Any], list[Any]]]:
     return out
 
 
+def published_depths() -> dict[str, int]:
+    """topic -> history depth our nodes publish it with (from their TOPICS tables): DDS does not
+    share a publisher's depth, so a recording cannot know it, and ``play`` would latch 1."""
+    depths: dict[str, int] = {}
+    for _params, topics in node_tables().values():
+        for spec in topics:
+            found = re.search(r"depth (\d+)", spec.qos) if spec.direction == "pub" else None
+            if found:
+                depths[spec.topic] = max(depths.get(spec.topic, 0), int(found.group(1)))
+    return depths
+
+
 def _cell(text: object) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 

@@ -26,6 +26,15 @@ def log(message: str) -> None:
     print(f"[play] {message}", file=sys.stderr, flush=True)
 
 
+def _depth_unknown(topic: BagTopic) -> bool:
+    """A latched topic recorded from the graph: its offers carry no history depth."""
+    from rosbags.interfaces import QosDurability, QosHistory
+
+    latched = any(q.durability == QosDurability.TRANSIENT_LOCAL for q in topic.offers)
+    known = any(q.history == QosHistory.KEEP_LAST and q.depth > 0 for q in topic.offers)
+    return latched and not known
+
+
 @dataclass
 class Player:
     session: RosSession
@@ -46,6 +55,10 @@ class Player:
             missing = [t for t in self.topics if t not in by_name]
             if missing:
                 raise LookupError(f"not in the bag: {', '.join(missing)}")
+        if self.depth_hints is None and any(_depth_unknown(t) for t in self.bag_topics):
+            from gamma_loc.tooling.docs import published_depths
+
+            self.depth_hints = published_depths()
         for topic in self.bag_topics:
             if self.topics is not None and topic.name not in self.topics:
                 continue

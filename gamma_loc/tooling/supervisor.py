@@ -82,6 +82,7 @@ class Supervisor:
         self.out = out if out is not None else sys.stderr
         self.children: list[Child] = []
         self._lock = threading.Lock()
+        self._stopping = False
 
     def log(self, name: str, line: str) -> None:
         with self._lock:
@@ -113,10 +114,26 @@ class Supervisor:
 
     def _forward(self, child: Child) -> None:
         assert child.proc.stdout is not None
+        held: list[str] = []  # a traceback that may turn out to be our own SIGINT's
         for raw in iter(child.proc.stdout.readline, b""):
             line = raw.decode(errors="replace").rstrip("\n")
+            own = f"[{child.name}] "
+            line = line[len(own) :] if line.startswith(own) else line  # not "[play] [play]"
             child.tail.append(line)
+            if held or (self._stopping and line.startswith("Traceback (most recent call")):
+                held.append(line)
+                if line.startswith((" ", "\t", "Traceback")):
+                    continue  # the traceback's frames: wait for its last line
+                if line.strip() == "KeyboardInterrupt" and self._stopping:
+                    self.log(child.name, "stopped while starting (interrupted)")
+                else:
+                    for kept in held:
+                        self.log(child.name, kept)
+                held = []
+                continue
             self.log(child.name, line)
+        for kept in held:
+            self.log(child.name, kept)
 
     def poll(self) -> list[Child]:
         """Children that have exited since the last poll."""
@@ -141,7 +158,11 @@ class Supervisor:
         return describe_exit(code) + (f"; last output: {last}" if last else "")
 
     def stop(self, timeout: float = 10.0) -> list[str]:
-        """SIGINT, then SIGTERM, then SIGKILL; names of children that needed SIGKILL."""
+        """SIGINT, then SIGTERM, then SIGKILL; names of children that needed SIGKILL.
+
+        A child still importing when our SIGINT arrives dies with a KeyboardInterrupt
+        traceback: that is our own stop, not news, so its output says so in one line."""
+        self._stopping = True
         escalation = ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
         killed: list[str] = []
         for sig, wait in escalation:

@@ -1,0 +1,159 @@
+"""Usage mistakes and parameter typos: one line naming the problem, exit 2 (issue 17).
+
+Every test runs the real command. Parameter files are checked against the nodes' own
+``PARAMETERS`` tables before anything starts, everywhere they are read.
+"""
+
+from __future__ import annotations
+
+import ast
+import io
+import sys
+from pathlib import Path
+
+import pytest
+from ros_harness import run_cli
+
+from gamma_loc.tooling.supervisor import ProcessSpec, Supervisor
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _one_line(res) -> str:
+    err = res.stderr.strip()
+    assert err.count("\n") == 0, err
+    return err
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["up", "--sim", "--bogus"], "--bogus"),
+        (["up"], "--sim --tcp"),
+        (["echo"], "topic"),
+        (["eval", "active", "--nope"], "--nope"),
+        (["play", "x.mcap", "--rate", "fast"], "--rate"),
+    ],
+)
+def test_argparse_errors_are_one_line_exit_2(args, needle):
+    res = run_cli(args, timeout=60)
+    assert res.returncode == 2, res.stderr
+    err = _one_line(res)
+    assert needle in err and "usage:" not in err, err
+
+
+def test_tcp_port_out_of_range_names_the_range():
+    res = run_cli(["up", "--tcp", "localhost:99999"], timeout=60)
+    assert res.returncode == 2
+    err = _one_line(res)
+    assert "1..65535" in err and "99999" in err, err
+
+
+def _params(tmp_path: Path, body: str) -> Path:
+    path = tmp_path / "p.yaml"
+    path.write_text(body)
+    return path
+
+
+@pytest.mark.parametrize(
+    "body, needles",
+    [
+        ("mlem_imager:\n  ros__parameters:\n    min_cone: 100\n", ["min_cone", "min_cones"]),
+        ("mlem_imagr:\n  ros__parameters:\n    min_cones: 100\n", ["mlem_imagr", "mlem_imager"]),
+        ("mlem_imager:\n  ros__parameters:\n    min_cones: -5\n", ["min_cones", "range"]),
+        ("mlem_imager:\n  ros__parameters:\n    min_cones: many\n", ["min_cones", "integer"]),
+        ("radiation_mapper:\n  ros__parameters:\n    mode: octree\n", ["mode", "occupancy"]),
+        ("/**:\n  ros__parameters:\n    use_sim_tim: true\n", ["use_sim_tim", "use_sim_time"]),
+    ],
+)
+def test_params_file_typos_exit_2_naming_file_key_and_closest(tmp_path, body, needles):
+    path = _params(tmp_path, body)
+    res = run_cli(["up", "--tcp", "127.0.0.1:11503", "--params", str(path)], timeout=90)
+    assert res.returncode == 2, res.stderr[-2000:]
+    err = _one_line(res)
+    assert str(path) in err, err
+    for needle in needles:
+        assert needle in err, err
+
+
+def test_shipped_params_files_pass_the_check():
+    from gamma_loc.tooling.params_check import check_params_file
+
+    for path in sorted((ROOT / "config").glob("*.yaml")):
+        check_params_file(path)  # raises with the key if a shipped file has a typo
+
+
+def test_scenario_node_section_typo_exits_2(tmp_path):
+    scenario = (ROOT / "config" / "scenarios" / "demo_short.yaml").read_text()
+    bad = scenario.replace("mlem_imager: {min_cones: 200", "mlem_imager: {min_cone: 200")
+    assert bad != scenario
+    path = tmp_path / "typo.yaml"
+    path.write_text(bad)
+    for command in (["up", "--sim", "--scenario", str(path)], ["demo", "--scenario", str(path)]):
+        res = run_cli(command, timeout=120)
+        assert res.returncode == 2, (command, res.stderr[-2000:])
+        err = _one_line(res)
+        assert "extra.demo.nodes.mlem_imager.min_cone" in err and "min_cones" in err, err
+
+
+def test_up_sim_accepts_bundled_scenario_names():
+    """A bad --time-scale fails after the scenario is found: the name itself was accepted."""
+    res = run_cli(["up", "--sim", "--scenario", "demo_short", "--time-scale", "-1"], timeout=90)
+    assert res.returncode == 2
+    err = _one_line(res)
+    assert "--time-scale" in err and "demo_short" not in err, err
+    res = run_cli(["up", "--sim", "--scenario", "no_such_world"], timeout=90)
+    assert res.returncode == 2 and "bundled: " in _one_line(res)
+
+
+def test_launch_file_checks_its_params_file():
+    tree = ast.parse((ROOT / "launch" / "gamma_loc.launch.py").read_text())
+    called = {
+        n.func.id if isinstance(n.func, ast.Name) else getattr(n.func, "attr", "")
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Call)
+    }
+    assert "check_params_file" in called
+
+
+def test_node_help_prints_usage_and_does_not_start():
+    import subprocess
+
+    exe = Path(sys.executable).parent / "sim_robot"
+    res = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("usage: sim_robot") and "speed" in res.stdout, res.stdout
+    assert "[INFO]" not in res.stdout + res.stderr  # no node came up
+
+
+def test_supervisor_summarises_the_tracebacks_of_its_own_stop():
+    """A sibling still importing when the stop's SIGINT arrives prints no traceback."""
+    starting = (
+        "import sys, time; print('importing', flush=True); "
+        "[time.sleep(0.05) for _ in range(2000)]"
+    )
+    failing = "import sys, time; time.sleep(1.0); print('error: bad', flush=True); sys.exit(2)"
+    out = io.StringIO()
+    sup = Supervisor(
+        [
+            ProcessSpec("slow", [sys.executable, "-c", starting]),
+            ProcessSpec("bad", [sys.executable, "-c", failing]),
+        ],
+        out=out,
+    )
+    sup.start()
+    try:
+        ended = []
+        import time
+
+        deadline = time.monotonic() + 60
+        while not ended and time.monotonic() < deadline:
+            ended = sup.poll()
+            time.sleep(0.05)
+        assert [c.name for c in ended] == ["bad"]
+        assert "[slow] importing" in out.getvalue()
+    finally:
+        sup.stop(10.0)
+    text = out.getvalue()
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert "[slow] stopped while starting (interrupted)" in text, text
