@@ -30,6 +30,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("gamma_loc.cli.play", "replay a rosbag2 file with its timing and /clock"),
     "echo": ("gamma_loc.cli.echo", "print messages of a topic"),
     "topics": ("gamma_loc.cli.topics", "list topics and types on the graph"),
+    "hz": ("gamma_loc.cli.hz", "message rate of a topic"),
+    "bag": ("gamma_loc.cli.bag", "bag info BAG: topics, types, counts, QoS, time span"),
+    "param": ("gamma_loc.cli.param", "list / get / set a running node's parameters"),
+    "service": ("gamma_loc.cli.service", "call a node's Trigger service (save, reset, ...)"),
+    "view": ("gamma_loc.cli.view", "serve the live topics to the Foxglove app (WebSocket)"),
     "sim-camera": (
         "gamma_loc.cli.sim_camera",
         "simulated Polaris camera serving the wire protocol",

@@ -82,6 +82,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="--replay: speed factor")
     parser.add_argument("--no-planner", action="store_true", help="do not start fim_planner")
     parser.add_argument(
+        "--view",
+        nargs="?",
+        const=8765,
+        type=int,
+        metavar="PORT",
+        help="also serve the live topics to the Foxglove app on 127.0.0.1:PORT (default 8765)",
+    )
+    parser.add_argument(
         "--state-dir",
         type=Path,
         help="where the mapper snapshot and planner state live (default: the nodes' own, "
@@ -144,6 +152,18 @@ def _sim_parameters(
         for node in ng.NODES:
             mode_params[node]["use_sim_time"] = True
     return per_node
+
+
+def _view_spec(args: argparse.Namespace, gamma_loc: str) -> Any:
+    """--view: ``gamma-loc view`` beside the nodes (the live map without RViz)."""
+    from gamma_loc.tooling.supervisor import ProcessSpec
+
+    if not 0 < args.view < 65536:
+        raise CliError(f"--view: the port must be in 1..65535, got {args.view}")
+    argv = [gamma_loc, "view", "--port", str(args.view)]
+    if args.time_scale is not None or args.replay is not None:
+        argv.append("--use-sim-time")
+    return ProcessSpec("view", argv, description=f"Foxglove: ws://127.0.0.1:{args.view}")
 
 
 def _sim_clock_spec(args: argparse.Namespace) -> Any:
@@ -281,6 +301,8 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         mode_params["radiation_mapper"]["restore"] = False
         mode_params["fim_planner"]["restore"] = False
 
+    if args.view is not None:
+        extra.append(_view_spec(args, gamma_loc))
     scenario_file = ng.write_params_file(workdir / "scenario_params.yaml", scenario_params)
     mode_file = ng.write_params_file(workdir / "mode_params.yaml", mode_params)
     specs = list(extra)
