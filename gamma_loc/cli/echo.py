@@ -1,8 +1,11 @@
-"""``gamma-loc echo TOPIC [--once] [--json] [--timeout S]``: print a topic's messages.
+"""``gamma-loc echo TOPIC [--once] [--json] [--field a.b] [--points N] [--timeout S]``.
 
-The type comes from the graph, so any installed message type works. Text output is YAML-like
-with long arrays shortened; ``--json`` prints one JSON object per message (one line each), with
-arrays in full up to ``--max-array`` items.
+The type comes from the graph, so any installed message type works. Text output is YAML as
+``ros2 topic echo`` prints it (nested messages as blocks, long arrays shortened); ``--json``
+prints one JSON object per message (one line each), with arrays in full up to ``--max-array``
+items. ``--field status.0.values`` prints one field; ``--points N`` decodes a PointCloud2's
+first N points (``points:`` with one mapping per point, in place of the raw ``data`` bytes).
+A topic that is not on the graph gets a warning naming the closest topics that are.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from gamma_loc.cli.errors import CliError
 
@@ -27,6 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="give up (exit 1) if no message arrived within S seconds (default: wait forever)",
     )
     parser.add_argument(
+        "--field", metavar="A.B", help="print only this field (dots; numbers index arrays)"
+    )
+    parser.add_argument(
+        "--points",
+        type=int,
+        metavar="N",
+        help="PointCloud2: decode the first N points (replaces the raw data bytes)",
+    )
+    parser.add_argument(
         "--max-array",
         type=int,
         default=None,
@@ -36,10 +49,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _render(msg: Any, args: argparse.Namespace, limit: int | None) -> str:
+    from gamma_loc.tooling import msgdict
+
+    plain = msgdict.message_to_dict(msg, None if args.field else limit)
+    if args.points is not None:
+        if not hasattr(msg, "point_step"):
+            raise CliError(f"--points: {type(msg).__name__} is not a PointCloud2")
+        plain.pop("data", None)
+        plain["points"] = msgdict.decoded_points(msg, args.points)
+    if args.field:
+        try:
+            plain = msgdict.to_plain(msgdict.select_field(plain, args.field), limit)
+        except msgdict.FieldError as err:
+            raise CliError(f"--field {err}") from None
+    if args.json:
+        return json.dumps(plain)
+    return msgdict.plain_to_text(plain) + "\n---"
+
+
+def warn_if_absent(session: Any, topic: str, prog: str) -> None:
+    from gamma_loc.tooling import graph
+
+    warning = graph.absent_topic_warning(session, topic)
+    if warning:
+        print(f"gamma-loc {prog}: {warning}", file=sys.stderr, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     topic = args.topic if args.topic.startswith("/") else f"/{args.topic}"
     if args.timeout is not None and not args.timeout > 0:
         raise CliError(f"--timeout must be > 0 seconds, got {args.timeout}")
+    if args.points is not None and args.points < 0:
+        raise CliError(f"--points must be >= 0, got {args.points}")
 
     import time
 
@@ -55,7 +97,10 @@ def run(args: argparse.Namespace) -> int:
     printed = 0
     with ros_session("gamma_loc_echo") as session:
         start = time.monotonic()
-        type_name = graph.wait_for_publisher(session, topic, args.timeout)
+        warn_if_absent(session, topic, "echo")
+        remaining = None if args.timeout is None else args.timeout - (time.monotonic() - start)
+        wait = None if remaining is None else max(remaining, 0.1)
+        type_name = graph.wait_for_publisher(session, topic, wait)
         if type_name is None:
             if session.stop.is_set():
                 return 130
@@ -77,11 +122,7 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(f"{topic}: no message within {args.timeout:g} s", code=1)
             remaining = None  # the timeout is for the first message only
             while received:
-                msg = received.pop(0)
-                if args.json:
-                    sys.stdout.write(json.dumps(msgdict.message_to_dict(msg, limit)) + "\n")
-                else:
-                    sys.stdout.write(msgdict.message_to_text(msg, limit or 10**12) + "\n---\n")
+                sys.stdout.write(_render(received.pop(0), args, limit) + "\n")
                 sys.stdout.flush()
                 printed += 1
                 if args.once:

@@ -90,3 +90,18 @@ def wait_for_publisher(session: RosSession, topic: str, timeout: float | None) -
 
     session.spin_until(check, timeout, step=0.1)
     return found[0] if found else None
+
+
+def absent_topic_warning(session: RosSession, topic: str, timeout: float = 5.0) -> str | None:
+    """After up to ``timeout`` s of discovery, a warning if ``topic`` is not on the graph (most
+    often a typo), naming the closest topics that are; None once it is there."""
+    import difflib
+
+    if session.spin_until(lambda: topic in topic_types(session.node), timeout, step=0.1):
+        return None
+    if session.stop.is_set():
+        return None
+    known = topic_types(session.node)
+    close = difflib.get_close_matches(topic, sorted(known), n=3, cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    return f"warning: {topic} is not on the graph (yet){hint} waiting for it"

@@ -42,12 +42,22 @@ def _sequence(values: Sequence[Any], limit: int | None) -> Any:
     return [to_plain(v, limit) for v in values]
 
 
+# Single-byte fields (``byte``/``char``, e.g. DiagnosticStatus.level) arrive as 1-byte bytes.
+_BYTE_TYPES = frozenset({"octet", "byte", "char", "uint8", "int8"})
+
+
+def _field_value(value: Any, field_type: str, limit: int | None) -> Any:
+    if field_type in _BYTE_TYPES and isinstance(value, bytes | bytearray) and len(value) == 1:
+        return value[0]  # a number, as the .msg constants (OK=0, WARN=1...) compare with it
+    return to_plain(value, limit)
+
+
 def to_plain(value: Any, limit: int | None = JSON_ARRAY_LIMIT) -> Any:
     """A message or field value as plain Python; arrays over ``limit`` items summarised."""
     if is_message(value):
         return {
-            name: to_plain(getattr(value, name), limit)
-            for name in type(value).get_fields_and_field_types()
+            name: _field_value(getattr(value, name), field_type, limit)
+            for name, field_type in type(value).get_fields_and_field_types().items()
         }
     if isinstance(value, bytes | bytearray | memoryview):
         return _sequence(list(bytes(value)), limit)
@@ -67,18 +77,84 @@ def message_to_dict(msg: Any, limit: int | None = JSON_ARRAY_LIMIT) -> dict[str,
 
 
 def _text_summaries(value: Any) -> Any:
-    """Replace summary dicts by one readable string for the YAML-ish text output."""
+    """Summary dicts become a YAML list of the head items and one ``...`` line, so nested
+    messages inside a shortened array still print as YAML (not as a quoted Python repr)."""
     if isinstance(value, dict):
         if value.get("truncated") is True and set(value) == {"length", "head", "truncated"}:
-            head = ", ".join(str(_text_summaries(v)) for v in value["head"])
-            return f"[{head}, ...] ({value['length']} items)"
+            head = [_text_summaries(v) for v in value["head"]]
+            more = value["length"] - len(head)
+            return [*head, f"... {more} more ({value['length']} items)"]
         return {k: _text_summaries(v) for k, v in value.items()}
     if isinstance(value, list):
         return [_text_summaries(v) for v in value]
     return value
 
 
+class _EchoDumper(yaml.SafeDumper):
+    """Messages as blocks (``ros2 topic echo``), arrays of plain values on one line."""
+
+
+def _represent_dict(dumper: yaml.SafeDumper, data: dict) -> Any:
+    return dumper.represent_mapping("tag:yaml.org,2002:map", data.items(), flow_style=False)
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> Any:
+    flat = all(not isinstance(v, dict | list) for v in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flat)
+
+
+_EchoDumper.add_representer(dict, _represent_dict)
+_EchoDumper.add_representer(list, _represent_list)
+
+
+def plain_to_text(plain: Any) -> str:
+    """YAML like ``ros2 topic echo``: nested messages as blocks, arrays of numbers in flow."""
+    text = yaml.dump(_text_summaries(plain), Dumper=_EchoDumper, sort_keys=False, width=99)
+    return text.removesuffix("...\n").rstrip()
+
+
 def message_to_text(msg: Any, limit: int = TEXT_ARRAY_LIMIT) -> str:
     """YAML text like ``ros2 topic echo``, arrays longer than ``limit`` shortened."""
-    plain = _text_summaries(message_to_dict(msg, limit))
-    return yaml.safe_dump(plain, sort_keys=False, default_flow_style=None, width=99).rstrip()
+    return plain_to_text(message_to_dict(msg, limit))
+
+
+class FieldError(KeyError):
+    """``--field a.b`` names no field of the message: the message says which part."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def select_field(plain: Any, path: str) -> Any:
+    """``a.b.2.c`` of a plain message: names for fields, numbers for array items."""
+    value = plain
+    done: list[str] = []
+    for part in path.split("."):
+        if isinstance(value, dict) and part in value:
+            value = value[part]
+        elif isinstance(value, list) and part.lstrip("-").isdigit() and -len(value) <= int(
+            part
+        ) < len(value):
+            value = value[int(part)]
+        else:
+            where = ".".join(done) or "the message"
+            names = ", ".join(value) if isinstance(value, dict) else f"{len(value)} items"
+            if not isinstance(value, dict | list):
+                names = "a value, no fields"
+            raise FieldError(f"{path}: {where} has no {part!r} ({names})")
+        done.append(part)
+    return value
+
+
+def decoded_points(msg: Any, count: int) -> list[dict[str, Any]]:
+    """The first ``count`` points of a PointCloud2, one ``{field: value}`` mapping each."""
+    from msg_adapters.pointcloud import pointcloud2_to_array
+
+    points = np.ravel(pointcloud2_to_array(msg))[: max(0, count)]
+    return [{name: _point_value(point[name]) for name in points.dtype.names} for point in points]
+
+
+def _point_value(value: Any) -> Any:
+    if isinstance(value, np.ndarray):  # a multi-value field (e.g. a covariance)
+        return [_scalar(v) for v in value.ravel().tolist()]
+    return _scalar(value)
