@@ -33,6 +33,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", default="2.0", help="sky grid step, deg (default 2)")
     parser.add_argument("--iterations", default="30", help="MLEM iterations (default 30)")
     parser.add_argument("--topic", default=EVENTS_TOPIC, help="events topic in a bag")
+    parser.add_argument(
+        "--scenario",
+        help="scenario YAML or bundled name: draw each source's true direction (default: "
+        "scenario.yaml beside a bag, as demo writes it); needs the pose: /odom or --pose",
+    )
+    parser.add_argument(
+        "--pose", help="camera pose in the scenario's map for a recording: x,y,z[,roll,pitch,yaw]"
+    )
+    parser.add_argument("--odom-topic", default="/odom", help="odometry topic in a bag")
 
 
 def _number(text: str, option: str, lo: float, hi: float, integer: bool = False) -> float:
@@ -110,7 +119,82 @@ def _auto_isotope(hits: np.ndarray, config) -> str:
     return best
 
 
-def draw_png(result, path: Path, title: str) -> None:
+MOVING_M = 0.05  # more than this of camera travel is no stationary dwell
+MOVING_DEG = 2.0
+
+
+def bag_poses(path: Path, topic: str) -> np.ndarray | None:
+    """(n, 4, 4) base_link poses of the bag's odometry, None without any."""
+    from msg_adapters.bag import BagError, bag_topics, read_messages
+    from msg_adapters.transforms import odometry_to_matrix
+
+    if not (path.is_dir() or path.name.endswith(".mcap")):
+        return None
+    try:
+        if topic not in {t.name for t in bag_topics(path)}:
+            return None
+        poses = [odometry_to_matrix(msg) for _, msg, _ in read_messages(path, [topic])]
+    except BagError as err:
+        raise InputError(path, str(err).removeprefix(f"{path}: ")) from None
+    return np.array(poses) if poses else None
+
+
+def motion(poses: np.ndarray) -> tuple[float, float]:
+    """Largest distance (m) and rotation (deg) of any pose from the first."""
+    travel = float(np.linalg.norm(poses[:, :3, 3] - poses[0, :3, 3], axis=1).max())
+    rel = np.einsum("ji,njk->nik", poses[0, :3, :3], poses[:, :3, :3])
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return travel, float(np.degrees(np.arccos(cos)).max())
+
+
+def truth_directions(args, path: Path, poses: np.ndarray | None) -> list[tuple[str, float, float]]:
+    """(isotope, azimuth deg, elevation deg) of each scenario source in the camera frame."""
+    from gamma_loc.geometry import pose_from_xyz_rpy
+    from gamma_loc.sim.scenario import find_scenario, load_scenario
+
+    name = args.scenario
+    beside = (path if path.is_dir() else path.resolve().parent) / "scenario.yaml"
+    if name is None and beside.is_file():
+        name = beside
+    if name is None:
+        return []
+    try:
+        scenario = load_scenario(find_scenario(name))
+    except ValueError as err:
+        raise CliError(str(err)) from None
+    mount = np.asarray(scenario.camera_mount, dtype=float)
+    mount = mount if mount.shape == (4, 4) else pose_from_xyz_rpy(mount.ravel())
+    if args.pose:
+        values = [float(v) for v in args.pose.split(",")]
+        if len(values) not in (3, 6):
+            raise CliError(f"--pose: expected x,y,z[,roll,pitch,yaw], got {args.pose!r}")
+        camera = pose_from_xyz_rpy(values[:3] + (values[3:] or [0.0, 0.0, 0.0]))
+    elif poses is not None:
+        camera = poses[0] @ mount
+    else:
+        raise CliError("--scenario: the camera pose is unknown (no odometry): give --pose")
+    out = []
+    for src in scenario.sources:
+        d = camera[:3, :3].T @ (np.asarray(src.position, dtype=float) - camera[:3, 3])
+        d /= np.linalg.norm(d)
+        out.append(
+            (
+                getattr(src.isotope, "name", str(src.isotope)),
+                math.degrees(math.atan2(d[1], d[0])),
+                math.degrees(math.asin(d[2])),
+            )
+        )
+    return out
+
+
+def _label_offset(azimuth: float, elevation: float) -> tuple[tuple[int, int], str, str]:
+    """Put a label on the side of its marker that faces the middle: never off the plot."""
+    dx, ha = (-9, "right") if azimuth > 90 else (9, "left")
+    dy, va = (-9, "top") if elevation > 60 else (9, "bottom")
+    return (dx, dy), ha, va
+
+
+def draw_png(result, path: Path, title: str, truths=()) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -127,13 +211,17 @@ def draw_png(result, path: Path, title: str) -> None:
     )
     for k, p in enumerate(result.peaks):
         ax.plot(p.azimuth_deg, p.elevation_deg, "o", mfc="none", mec="cyan", ms=14, mew=1.5)
+        offset, ha, va = _label_offset(p.azimuth_deg, p.elevation_deg)
         ax.annotate(
             f"{k + 1}: {p.fraction:.0%}",
             (p.azimuth_deg, p.elevation_deg),
-            xytext=(8, 8),
-            textcoords="offset points",
-            color="cyan",
-        )
+            xytext=offset, textcoords="offset points", ha=ha, va=va, color="cyan",
+        )  # fmt: skip
+    for iso, az, el in truths:
+        ax.plot(az, el, "x", color="lime", ms=12, mew=2.5)
+        offset, ha, va = _label_offset(az, -el)  # truth labels go the other way
+        ax.annotate(f"{iso} truth", (az, el), xytext=offset, textcoords="offset points",
+                    ha=ha, va="top" if va == "bottom" else "bottom", color="lime")  # fmt: skip
     ax.set_xlabel("azimuth (deg, camera frame)")
     ax.set_ylabel("elevation (deg)")
     ax.set_xticks(range(-180, 181, 45))
@@ -174,11 +262,26 @@ def run(args: argparse.Namespace) -> int:
         window = resolve_window(_auto_isotope(hits, config), config)
     print(f"{path}: {hits.size} hits; imaging {window.label} ...", file=sys.stderr)
     result = image_dwell(hits, window, None, config)
+    result.peaks = sorted(result.peaks, key=lambda p: -p.fraction)  # strongest first
     out = result.summary()
     out["file"] = str(path)
     out["source"] = source
+    poses = bag_poses(path, args.odom_topic)
+    if poses is not None:
+        travel, turn = motion(poses)
+        out["motion"] = {"travel_m": travel, "rotation_deg": turn}
+        if travel > MOVING_M or turn > MOVING_DEG:
+            print(
+                f"gamma-loc image: warning: {path}: the camera moved {travel:.2f} m / "
+                f"{turn:.1f} deg during the recording; this image treats it as one stationary "
+                "dwell (gamma-loc map images each dwell at its pose)",
+                file=sys.stderr,
+            )
+    truths = truth_directions(args, path, poses)
+    if truths:
+        out["truth"] = [{"isotope": i, "azimuth_deg": a, "elevation_deg": e} for i, a, e in truths]
     if png is not None:
-        draw_png(result, png, f"{path.name}: {window.label}, {result.cones} cones")
+        draw_png(result, png, f"{path.name}: {window.label}, {result.cones} cones", truths)
         out["png"] = str(png)
     if args.json:
         print(json.dumps(out, indent=2))

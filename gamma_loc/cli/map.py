@@ -90,6 +90,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source-relative", type=_in_range(0.0, 1.0), default=0.7)
     parser.add_argument("--ply-threshold", type=_in_range(0.0, 1.0), default=0.5,
                         help="voxels written to map.ply have m_p >= this (0.5)")  # fmt: skip
+    parser.add_argument(
+        "--scenario",
+        help="scenario YAML or bundled name: truth drawn in map.png and its bounds as the box "
+        "(default: scenario.yaml beside the bag, as demo writes it, if there is one)",
+    )
+    parser.add_argument("--floor", type=float, default=0.0,
+                        help="the default box starts at this z (m; default 0)")  # fmt: skip
+
+
+def _scenario_truth(args) -> tuple[list[tuple[str, np.ndarray]], np.ndarray | None]:
+    """(isotope, position) truths and the (2, 3) bounds of the run's scenario, if known."""
+    from gamma_loc.sim.scenario import find_scenario, load_scenario
+
+    name = args.scenario
+    if name is None:
+        beside = Path(args.bag).resolve().parent / "scenario.yaml"
+        if Path(args.bag).is_dir():
+            beside = Path(args.bag) / "scenario.yaml"
+        if not beside.is_file():
+            return [], None
+        name = beside
+    try:
+        scenario = load_scenario(find_scenario(name))
+    except ValueError as err:  # ScenarioError names file and key
+        raise CliError(str(err)) from None
+    truths = [
+        (getattr(s.isotope, "name", str(s.isotope)), np.asarray(s.position, dtype=float))
+        for s in scenario.sources
+    ]
+    return truths, np.asarray(scenario.bounds, dtype=float).reshape(2, 3)
+
+
+def _box(args, positions: np.ndarray, scenario_bounds) -> tuple[np.ndarray, np.ndarray]:
+    """The map box: --bounds, else the scenario's, else the dwells' box +/- margin above the
+    floor (a box reaching metres below the floor maps, and draws, nothing real)."""
+    from gamma_loc.mapping.occupancy.offline import auto_bounds
+
+    if args.bounds is not None:
+        return np.array(args.bounds[:3]), np.array(args.bounds[3:])
+    if scenario_bounds is not None:
+        return scenario_bounds[0], scenario_bounds[1]
+    lo, hi = auto_bounds(positions, args.margin, args.voxel)
+    if positions[:, 2].min() >= args.floor:
+        lo[2] = max(lo[2], args.floor)
+    return lo, hi
 
 
 def _read_bag(args) -> tuple[list, np.ndarray, dict]:
@@ -194,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
     from gamma_loc.mapping.export import write_ply, write_png
     from gamma_loc.mapping.factory import make_mapper
     from gamma_loc.mapping.occupancy.core import OccupancySettings
-    from gamma_loc.mapping.occupancy.offline import auto_bounds, map_dwells
+    from gamma_loc.mapping.occupancy.offline import map_dwells
     from gamma_loc.mapping.protocol import SourceSelection
 
     named = _named_isotopes(args.isotopes)
@@ -204,10 +249,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(bag, f"no dwell found: {args.odom_topic} never stood still long enough")
     isotopes = named if named is not None else _auto_isotopes(dwells)
     positions = np.array([d.camera_pose[:3, 3] for d in dwells])
-    if args.bounds is not None:
-        lo, hi = np.array(args.bounds[:3]), np.array(args.bounds[3:])
-    else:
-        lo, hi = auto_bounds(positions, args.margin, args.voxel)
+    truths, scenario_bounds = _scenario_truth(args)
+    lo, hi = _box(args, positions, scenario_bounds)
     selection = SourceSelection(threshold=args.source_threshold, relative=args.source_relative)
     settings = OccupancySettings(
         bounds=(*map(float, lo), *map(float, hi)),
@@ -244,6 +287,8 @@ def run(args: argparse.Namespace) -> int:
             sources,
             trajectory=trajectory,
             dwell_positions=positions,
+            truth=truths or None,
+            limits=(lo, hi),
             title=f"{bag.name}: {len(dwells)} dwells",
         )
     except OSError as err:
@@ -258,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
         "dwell_list": [s.as_dict() for s in summaries],
         "files": {"npz": str(npz), "ply": str(out / "map.ply"), "png": str(out / "map.png")},
         "ply_voxels": n_ply,
+        "truth": [{"isotope": i, "position": p.tolist()} for i, p in truths],
         **stats,
     }
     if args.json:

@@ -33,16 +33,24 @@ def isotope_colour(isotope: str) -> tuple[float, float, float]:
 
 
 def write_ply(rmap: RadiationMap, path: str | Path, threshold: float = 0.5) -> int:
-    """Voxels with m_p >= threshold as coloured points (viridis by m_p); returns the count."""
+    """Voxels with m_p >= threshold as a binary PLY point cloud; returns the count.
+
+    Each vertex has x, y, z (float), red, green, blue (uchar, viridis of m_p) and the occupancy
+    probability itself as the scalar property ``probability`` (float): Open3D's tensor reader
+    and CloudCompare ("scalar field") read it, so the map can be thresholded and coloured there.
+    """
     import open3d as o3d
     from matplotlib import colormaps
 
     pts, values = rmap.voxels(threshold)
-    cloud = o3d.geometry.PointCloud()
-    cloud.points = o3d.utility.Vector3dVector(pts.astype(np.float64))
-    colours = colormaps["viridis"](np.clip(values, 0.0, 1.0))[:, :3] if len(values) else pts
-    cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, dtype=np.float64))
-    if not o3d.io.write_point_cloud(str(path), cloud, write_ascii=False):
+    values = np.asarray(values, dtype=np.float32).reshape(-1, 1)
+    colours = colormaps["viridis"](np.clip(values[:, 0], 0.0, 1.0))[:, :3]
+    cloud = o3d.t.geometry.PointCloud()
+    cloud.point.positions = o3d.core.Tensor(np.asarray(pts, dtype=np.float32).reshape(-1, 3))
+    rgb = np.round(np.asarray(colours).reshape(-1, 3) * 255).astype(np.uint8)
+    cloud.point.colors = o3d.core.Tensor(rgb)  # uchar red, green, blue: what viewers expect
+    cloud.point.probability = o3d.core.Tensor(values)
+    if not o3d.t.io.write_point_cloud(str(path), cloud, write_ascii=False):
         raise OSError(f"{path}: open3d could not write the PLY file")
     return len(pts)
 
@@ -55,6 +63,7 @@ def write_png(
     dwell_positions: np.ndarray | None = None,
     truth: list[tuple[str, np.ndarray]] | None = None,
     title: str = "",
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Top (x-y) and side (x-z) maximum projections of m_p with sources and the trajectory.
 
@@ -68,6 +77,10 @@ def write_png(
 
     merged = rmap.merged_probability()
     lo, hi = rmap.bounds[0], rmap.bounds[0] + np.asarray(rmap.shape) * rmap.voxel
+    grid_lo, grid_hi = lo, hi
+    if limits is not None:  # the mapped box (the grid may overhang it by part of a voxel)
+        lo = np.maximum(lo, np.asarray(limits[0], dtype=float))
+        hi = np.minimum(hi, np.asarray(limits[1], dtype=float))
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), constrained_layout=True)
     views = [("top view", 0, 1, 2, "x (m)", "y (m)"), ("side view", 0, 2, 1, "x (m)", "z (m)")]
     image = None
@@ -75,7 +88,8 @@ def write_png(
         if merged is not None:
             proj = merged.max(axis=depth)
             image = ax.imshow(
-                proj.T, origin="lower", extent=(lo[a], hi[a], lo[b], hi[b]), vmin=0.0, vmax=1.0,
+                proj.T, origin="lower", extent=(grid_lo[a], grid_hi[a], grid_lo[b], grid_hi[b]),
+                vmin=0.0, vmax=1.0,
                 cmap="viridis", interpolation="nearest", aspect="equal",
             )  # fmt: skip
         if trajectory is not None and len(trajectory):
@@ -89,7 +103,7 @@ def write_png(
                 color=isotope_colour(s.isotope), label=f"{s.isotope} estimate",
             )  # fmt: skip
         for iso, pos in truth or []:
-            ax.plot(pos[a], pos[b], "o", ms=11, mfc="none", mew=1.5, color="red",
+            ax.plot(pos[a], pos[b], "x", ms=11, mew=2.5, color="red",
                     label=f"{iso} truth")  # fmt: skip
         ax.set_xlim(lo[a], hi[a])
         ax.set_ylim(lo[b], hi[b])
