@@ -239,3 +239,11 @@ def test_commands_are_listed_in_help():
     res = _cli(["--help"], timeout=60)
     for name in ("hz", "bag", "param", "service", "view"):
         assert f"  {name} " in res.stdout, name
+
+
+def test_record_of_a_topic_nobody_publishes_fails(tmp_path):
+    bag = tmp_path / "typo.mcap"
+    res = _cli(["record", bag, "--topics", "/nosuch", "--duration", "3"], timeout=120)
+    assert res.returncode == 1, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("gamma-loc record: error: never published: /nosuch"), last

@@ -157,3 +157,50 @@ def test_supervisor_summarises_the_tracebacks_of_its_own_stop():
     text = out.getvalue()
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
     assert "[slow] stopped while starting (interrupted)" in text, text
+
+
+def _up_plan(tmp_path, *argv):
+    import argparse
+
+    import yaml
+
+    from gamma_loc.cli import up
+
+    parser = argparse.ArgumentParser()
+    up.add_arguments(parser)
+    specs = up.plan(parser.parse_args(list(argv)), tmp_path)
+    params = yaml.safe_load((tmp_path / "mode_params.yaml").read_text())
+    scenario = yaml.safe_load((tmp_path / "scenario_params.yaml").read_text())
+    return {s.name: s for s in specs}, params, scenario
+
+
+def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
+    specs, params, scenario = _up_plan(
+        tmp_path, "--sim", "--scenario", "demo_short", "--time-scale", "10", "--view"
+    )
+    assert specs["clock"].argv[-2:] == ["--scale", "10"]
+    assert "--use-sim-time" in specs["sim_camera"].argv
+    assert "--use-sim-time" in specs["view"].argv and "8765" in specs["view"].argv
+    for node in ("camera_driver", "mlem_imager", "radiation_mapper", "sim_robot"):
+        assert params[node]["ros__parameters"]["use_sim_time"] is True, node
+    # the scenario's own node settings (extra.demo.nodes) reach the nodes
+    assert scenario["mlem_imager"]["ros__parameters"]["min_cones"] == 200
+    assert scenario["fim_planner"]["ros__parameters"]["step_mode"] == "adaptive"
+
+
+def test_sim_clock_holds_while_the_events_lag_but_not_forever():
+    from gamma_loc.tooling.sim_clock import SIM_T0_S, GatedClock
+
+    clock = GatedClock(scale=10.0, max_lead=3.0, max_hold=5.0)
+    clock.advance(1.0, 1.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)  # no events yet: free running
+    clock.latest_event = SIM_T0_S + 5.0  # 5 s behind: hold
+    clock.advance(1.0, 2.0)
+    clock.advance(1.0, 6.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)
+    clock.advance(1.0, 7.5)  # held 5.5 s wall: go on, and run free until the next event
+    clock.advance(1.0, 8.5)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 30.0)
+    clock.latest_event = clock.seconds - 1.0  # caught up
+    clock.advance(0.5, 9.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 35.0)

@@ -57,11 +57,10 @@ def run(args: argparse.Namespace) -> int:
     summary = recorder.summary()
     total = sum(t["messages"] for t in summary["topics"].values())
     log(f"wrote {total} messages on {len(summary['topics'])} topics to {args.bag}")
-    if topics:
-        missing = [t for t in topics if t not in summary["topics"]]
-        if missing:
-            log("never published: " + ", ".join(missing))
+    missing = [t for t in topics or [] if t not in summary["topics"]]
     if args.json:
         json.dump(summary, sys.stdout)
         sys.stdout.write("\n")
+    if missing:  # a typo must not pass as a recording
+        raise CliError(f"never published: {', '.join(missing)} (not in {args.bag})", code=1)
     return 0
