@@ -68,12 +68,30 @@ def _render(msg: Any, args: argparse.Namespace, limit: int | None) -> str:
     return msgdict.plain_to_text(plain) + "\n---"
 
 
-def warn_if_absent(session: Any, topic: str, prog: str) -> None:
+DISCOVERY_S = 5.0  # a topic still missing after this long is most likely a typo
+
+
+def warn_if_absent(session: Any, topic: str, prog: str, timeout: float | None = None) -> None:
+    """A warning with close names while waiting; with a --timeout shorter than discovery the
+    error at the timeout says it instead (one line)."""
     from gamma_loc.tooling import graph
 
-    warning = graph.absent_topic_warning(session, topic)
+    if timeout is not None and timeout <= DISCOVERY_S:
+        return
+    warning = graph.absent_topic_warning(session, topic, DISCOVERY_S)
     if warning:
         print(f"gamma-loc {prog}: {warning}", file=sys.stderr, flush=True)
+
+
+def no_publisher(session: Any, topic: str, timeout: float) -> CliError:
+    import difflib
+
+    from gamma_loc.tooling import graph
+
+    known = sorted(graph.topic_types(session.node))
+    close = difflib.get_close_matches(topic, known, n=3, cutoff=0.5)
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return CliError(f"{topic}: no publisher within {timeout:g} s{hint}", code=1)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,14 +115,14 @@ def run(args: argparse.Namespace) -> int:
     printed = 0
     with ros_session("gamma_loc_echo") as session:
         start = time.monotonic()
-        warn_if_absent(session, topic, "echo")
+        warn_if_absent(session, topic, "echo", args.timeout)
         remaining = None if args.timeout is None else args.timeout - (time.monotonic() - start)
         wait = None if remaining is None else max(remaining, 0.1)
         type_name = graph.wait_for_publisher(session, topic, wait)
         if type_name is None:
             if session.stop.is_set():
                 return 130
-            raise CliError(f"{topic}: no publisher within {args.timeout:g} s", code=1)
+            raise no_publisher(session, topic, args.timeout)
         try:
             msg_cls = types.message_class(type_name)
         except types.UnknownTypeError as err:

@@ -53,18 +53,18 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not value > 0:
             raise CliError(f"{flag} must be > 0 seconds, got {value}")
 
-    from gamma_loc.cli.echo import warn_if_absent
+    from gamma_loc.cli.echo import no_publisher, warn_if_absent
     from gamma_loc.tooling import graph, qos, types
     from gamma_loc.tooling.ros_context import ros_session
 
     arrivals: collections.deque[float] = collections.deque(maxlen=args.window)
     with ros_session("gamma_loc_hz") as session:
-        warn_if_absent(session, topic, "hz")
+        warn_if_absent(session, topic, "hz", args.timeout)
         type_name = graph.wait_for_publisher(session, topic, args.timeout)
         if type_name is None:
             if session.stop.is_set():
                 return 130
-            raise CliError(f"{topic}: no publisher within {args.timeout:g} s", code=1)
+            raise no_publisher(session, topic, args.timeout)
         offers = graph.publisher_offers(session.node, topic)
         session.node.create_subscription(
             types.message_class(type_name),
