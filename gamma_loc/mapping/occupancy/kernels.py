@@ -78,6 +78,75 @@ def _sample(image, cx, cy, cz, row_scale, col_scale):
     return (one - wr) * top + wr * bottom
 
 
+@njit(inline="always", fastmath=True, cache=True, error_model="numpy")
+def _line_taps(taps, wr, wc, bx, by, bz, r02, r12, r22, zs, cz, rows, cols, row_scale, col_scale):
+    """The bilinear taps of every voxel on one z-line, as SkyGrid.sample places them: flat
+    image indices of (r0, c0), (r0, c1), (r1, c0) in ``taps[0:3]`` and the weights. Geometry
+    and index maths only, no loads from the image, so this loop runs in SIMD lanes."""
+    half = np.float32(0.5)
+    one = np.float32(1.0)
+    for k in range(zs.size):
+        dz = zs[k] - cz
+        cx = bx + r02 * dz
+        cy = by + r12 * dz
+        cz_ = bz + r22 * dz
+        rho = math.sqrt(cx * cx + cy * cy)
+        fr = fast_atan2(rho, cz_) * row_scale - half
+        fc = (fast_atan2(cy, cx) + _PI) * col_scale - half
+        r0f = math.floor(fr)
+        c0f = math.floor(fc)
+        wr[k] = fr - r0f
+        wc[k] = fc - c0f
+        r0 = np.int32(r0f)
+        c0 = np.int32(c0f)
+        # rows clamp at the poles; fc lies in [-0.5, cols - 0.5], so columns wrap once
+        r0c = min(max(r0, 0), rows - 1)
+        r1c = min(max(r0 + 1, 0), rows - 1)
+        c0w = c0 + cols if c0 < 0 else c0
+        c0w = c0w - cols if c0w >= cols else c0w
+        c1w = c0w + 1
+        c1w = 0 if c1w >= cols else c1w
+        taps[0, k] = r0c * cols + c0w
+        taps[1, k] = r0c * cols + c1w
+        taps[2, k] = r1c * cols + c0w
+        taps[3, k] = r1c * cols + c1w
+    return one
+
+
+@njit(fastmath=True, cache=True)
+def _update_plane(prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg):
+    """Algorithm 1 on the x-plane i (see :func:`project_update`); returns its positives."""
+    nz = zs.size
+    rows, cols = p_image.shape
+    flat = p_image.ravel()
+    row_scale = np.float32(rows / math.pi)
+    col_scale = np.float32(cols / (2.0 * math.pi))
+    taps = np.empty((4, nz), dtype=np.int32)
+    wr = np.empty(nz, dtype=np.float32)
+    wc = np.empty(nz, dtype=np.float32)
+    one = np.float32(1.0)
+    dx = xs[i] - cam[0]
+    positives = 0
+    for j in range(ys.size):
+        dy = ys[j] - cam[1]
+        bx = rot_t[0, 0] * dx + rot_t[0, 1] * dy
+        by = rot_t[1, 0] * dx + rot_t[1, 1] * dy
+        bz = rot_t[2, 0] * dx + rot_t[2, 1] * dy
+        _line_taps(taps, wr, wc, bx, by, bz, rot_t[0, 2], rot_t[1, 2], rot_t[2, 2], zs, cam[2],
+                   np.int32(rows), np.int32(cols), row_scale, col_scale)  # fmt: skip
+        line = prob[i, j]
+        for k in range(nz):
+            w = wc[k]
+            top = (one - w) * flat[taps[0, k]] + w * flat[taps[1, k]]
+            bottom = (one - w) * flat[taps[2, k]] + w * flat[taps[3, k]]
+            p = (one - wr[k]) * top + wr[k] * bottom
+            m = line[k]
+            positive = p >= threshold
+            line[k] = m + (alpha_pos if positive else alpha_neg) * (p - m)
+            positives += positive
+    return positives
+
+
 @njit(parallel=True, fastmath=True, cache=True)
 def project_update(prob, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg):
     """Algorithm 1 lines 6-12 in place on ``prob`` (nx, ny, nz) float32.
@@ -87,35 +156,15 @@ def project_update(prob, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, 
     position in the map frame, float32 (3,). A voxel whose projected p >= threshold is a
     positive measurement (weight alpha_pos = alpha_c), otherwise negative (alpha_neg = alpha_t).
     Returns the number of positive voxels.
+
+    Per z-line of voxels two loops: the directions' image coordinates (vectorised,
+    :func:`_line_taps`), then the four gathers and the update.
     """
-    nx, ny, nz = prob.shape
-    rows, cols = p_image.shape
-    row_scale = np.float32(rows / math.pi)
-    col_scale = np.float32(cols / (2.0 * math.pi))
     positives = 0
-    for i in prange(nx):
-        dx = xs[i] - cam[0]
-        for j in range(ny):
-            dy = ys[j] - cam[1]
-            bx = rot_t[0, 0] * dx + rot_t[0, 1] * dy
-            by = rot_t[1, 0] * dx + rot_t[1, 1] * dy
-            bz = rot_t[2, 0] * dx + rot_t[2, 1] * dy
-            for k in range(nz):
-                dz = zs[k] - cam[2]
-                p = _sample(
-                    p_image,
-                    bx + rot_t[0, 2] * dz,
-                    by + rot_t[1, 2] * dz,
-                    bz + rot_t[2, 2] * dz,
-                    row_scale,
-                    col_scale,
-                )
-                m = prob[i, j, k]
-                if p >= threshold:
-                    prob[i, j, k] = m + alpha_pos * (p - m)
-                    positives += 1
-                else:
-                    prob[i, j, k] = m + alpha_neg * (p - m)
+    for i in prange(prob.shape[0]):
+        positives += _update_plane(
+            prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg
+        )
     return positives
 
 
