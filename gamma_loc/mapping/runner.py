@@ -44,6 +44,8 @@ class MapperRunner:
         self._wake = threading.Event()
         self._stopping = False
         self.busy = False
+        self.skipped_periods = 0  # periodic triggers that found an update still running
+        self._busy_since = 0.0
         self._thread = threading.Thread(target=self._run, name="mapper-update", daemon=True)
 
     def start(self) -> None:
@@ -92,9 +94,21 @@ class MapperRunner:
 
     def tick(self) -> None:
         """The periodic trigger (cores with ``update_period_s``): update if there is new input
-        and no update is running."""
-        if self.core.dirty and not self.busy:
-            self._wake.set()
+        and no update is running. A period that finds an update still running is skipped, with
+        the reason logged once per update: the next update takes all input so far, so a slow
+        update delays the map but never builds a queue."""
+        if not self.core.dirty:
+            return
+        if self.busy:
+            self.skipped_periods += 1
+            if self.skipped_periods == 1:
+                running = time.monotonic() - self._busy_since
+                self.log.info(
+                    f"update period skipped: the update started {running:.1f} s ago is still "
+                    "running; the next one takes all input so far"
+                )
+            return
+        self._wake.set()
 
     def _run(self) -> None:
         while True:
@@ -102,11 +116,19 @@ class MapperRunner:
             self._wake.clear()
             if self._stopping:
                 return
+            self._busy_since = time.monotonic()
             self.busy = True
             try:
                 self.update_once()
             finally:
                 self.busy = False
+                if self.skipped_periods:
+                    took = time.monotonic() - self._busy_since
+                    self.log.info(
+                        f"update took {took:.1f} s: {self.skipped_periods} update period(s) "
+                        "skipped while it ran"
+                    )
+                    self.skipped_periods = 0
 
     def update_once(self) -> None:
         try:

@@ -24,6 +24,11 @@ BENCHMARK_MODULES: dict[str, str] = {
     "planner_decision": "gamma_loc.eval.bench.planner",
     "mc_photons_per_s_per_core": "gamma_loc.eval.bench.monte_carlo",
     "decoder_hits_per_s": "gamma_loc.eval.bench.decoder",
+    "mlem3d_iteration_50k_events_64k_voxels": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_10k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_30k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_100k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_300k_events": "gamma_loc.eval.bench.mlem3d",
 }
 
 LOWER_IS_BETTER = {"s", "ms"}

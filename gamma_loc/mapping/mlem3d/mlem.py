@@ -36,8 +36,10 @@ import numpy as np
 from numba import njit, prange
 
 from gamma_loc.physics.isotopes import UCI_TO_BQ
+from gamma_loc.system_model.area import MIN_AREA_M2
 from gamma_loc.system_model.data import ListModeData
 from gamma_loc.system_model.near_field import (
+    FOUR_PI,
     background_density,
     kernel_table,
     klein_nishina_ratio,
@@ -168,6 +170,138 @@ _em_pass = serial_and_parallel(_em_pass_py, nogil=True)
 PARALLEL_MIN_PAIRS = 2_000_000
 
 
+class DenseVoxels(NamedTuple):
+    """Voxel centres as three contiguous arrays (the vectorised rows read them in step)."""
+
+    cx: np.ndarray  # (J,)
+    cy: np.ndarray
+    cz: np.ndarray
+    half_var: np.ndarray  # (J,) h^2 / 12
+    hv_max: float
+
+
+# exp(x) on the kernel's range x = -q / 2 in [-cutoff^2 / 2, 0] with multiplies and adds only, so
+# that the row loop vectorises (there is no SVML here: math.exp is a scalar libm call).
+@njit(cache=True, fastmath=True, inline="always")
+def _exp_neg(x):
+    """exp(x) for x in [-18, 0] as (Taylor_8(x / 64))^64 in float64: relative error < 2e-9 over
+    the range, < 1e-13 at the default cutoff (x >= -4.5). In float32 the six squarings would
+    multiply the rounding by 64 (4e-6), the largest error of the float32 rows."""
+    y = x * (1.0 / 64.0)
+    p = 1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (
+        1.0 / 720.0 + y * (1.0 / 5040.0 + y * (1.0 / 40320.0))))))))  # fmt: skip
+    for _ in range(6):
+        p = p * p
+    return p
+
+
+# error_model="numpy": a float division may not raise ZeroDivisionError, which would be an exit
+# from the loop that keeps LLVM from vectorising it
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _dense_row(i, ev, vox, k, lam, t):
+    """t_ij of event i over every voxel into ``t`` (0 outside the kernel's support) and the
+    forward projection sum_j t_ij lam_j. The same model and the same support tests as
+    :func:`_event_row`, written without branches and with every constant of the event in a
+    local (so that LLVM sees no aliasing) so that the loop runs in SIMD lanes; g is
+    :func:`point_geometry`'s formula (area of R^T u, air series, 1 / 4 pi r^2) spelled out."""
+    ax, ay, az = ev.axis[i, 0], ev.axis[i, 1], ev.axis[i, 2]
+    ct = ev.cos_th[i]
+    st = ev.sin_th[i]
+    v0 = ev.core_var[i]
+    vmax = v0 + vox.hv_max / (k.near_m * k.near_m)
+    band = k.cutoff * math.sqrt(vmax)
+    th = math.atan2(st, ct)
+    c_hi = math.cos(max(0.0, th - band))
+    c_lo = math.cos(min(math.pi, th + band))
+    cut2 = k.cutoff * k.cutoff
+    rot = ev.rot[i]
+    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
+    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
+    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
+    f0, f1, f2, f3 = k.f[0], k.f[1], k.f[2], k.f[3]
+    mu = k.mu
+    r_min = k.r_min
+    kn_k = ev.energy[i] / 510.99895
+    use_kn = k.use_kn
+    px, py, pz = ev.apex[i, 0], ev.apex[i, 1], ev.apex[i, 2]
+    cx, cy, cz, hv = vox.cx, vox.cy, vox.cz, vox.half_var
+    f32 = np.float32
+    ax, ay, az, ct, st, v0 = f32(ax), f32(ay), f32(az), f32(ct), f32(st), f32(v0)
+    r00, r01, r02, r10, r11, r12 = f32(r00), f32(r01), f32(r02), f32(r10), f32(r11), f32(r12)
+    r20, r21, r22 = f32(r20), f32(r21), f32(r22)
+    f0, f1, f2, f3 = f32(f0), f32(f1), f32(f2), f32(f3)
+    mu, kn_k, c_lo, c_hi, cut2 = f32(mu), f32(kn_k), f32(c_lo), f32(c_hi), f32(cut2)
+    px, py, pz = f32(px), f32(py), f32(pz)
+    inv_rmin2 = f32(1.0 / (r_min * r_min))
+    r_min = f32(r_min)
+    one, half, zero = f32(1.0), f32(0.5), f32(0.0)
+    g_norm = f32(1.0 / FOUR_PI)
+    min_area = f32(MIN_AREA_M2)
+    tiny = f32(1e-30)
+    for j in range(cx.size):
+        dx = cx[j] - px
+        dy = cy[j] - py
+        dz = cz[j] - pz
+        r2 = max(dx * dx + dy * dy + dz * dz, tiny)
+        inv_r = one / math.sqrt(r2)
+        ux = dx * inv_r
+        uy = dy * inv_r
+        uz = dz * inv_r
+        c = ux * ax + uy * ay + uz * az
+        r = r2 * inv_r
+        near = r < r_min
+        rr = r_min if near else r
+        inv_rr2 = inv_rmin2 if near else inv_r * inv_r
+        inv_var = one / (v0 + hv[j] * inv_rr2)
+        # 1 - cos(delta) = |(c, s) - (cos theta, sin theta)|^2 / 2: no cancellation near the
+        # cone in float32 (the cosine's own form loses ~1e-7 absolute, 7e-6 of q)
+        dc = c - ct
+        ds = math.sqrt(max(one - c * c, zero)) - st
+        q = (dc * dc + ds * ds) * inv_var
+        keep = (r2 >= f32(1e-18)) & (c >= c_lo) & (c <= c_hi) & (q <= cut2)
+        wx = r00 * ux + r10 * uy + r20 * uz
+        wy = r01 * ux + r11 * uy + r21 * uz
+        wz = r02 * ux + r12 * uy + r22 * uz
+        area = max(f0 + f1 * abs(wz) + f2 * wz * wz + f3 * abs(wx * wy), min_area)
+        mr = mu * rr
+        g = area * (one - mr + half * mr * mr) * inv_rr2 * g_norm
+        p = one / (one + kn_k * (one - c))
+        kn = p * p * p + p - p * p * (one - c * c) if use_kn else one  # klein_nishina_ratio
+        ring = f32(_exp_neg(-0.5 * float(min(q, cut2)))) * math.sqrt(inv_var) * kn
+        t[j] = g * ring if keep else zero
+    fwd = 0.0  # a second loop: a reduction in the loop above would keep it scalar
+    for j in range(cx.size):
+        fwd += t[j] * lam[j]
+    return fwd
+
+
+def _dense_pass_py(ev, vox, k, lam, lam_bg, buf):
+    """One MLEM iteration's projections (:func:`_dense_row` per event): back[c] += t_ij / f_i
+    over chunk c's events."""
+    nvox = vox.cx.size
+    bounds = buf.bounds
+    for c in prange(bounds.size - 1):
+        t = np.empty(nvox, dtype=np.float32)
+        b = buf.back[c]
+        b[:] = 0.0
+        bb = 0.0
+        lf = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            fwd = ev.beta[i] * lam_bg + _dense_row(i, ev, vox, k, lam, t)
+            if not (fwd > 1e-300):
+                continue
+            inv = 1.0 / fwd
+            for j in range(nvox):
+                b[j] += t[j] * inv
+            bb += ev.beta[i] * inv
+            lf += math.log(fwd)
+        buf.back_bg[c] = bb
+        buf.logf[c] = lf
+
+
+_dense_pass = serial_and_parallel(_dense_pass_py, nogil=True, error_model="numpy")
+
+
 @dataclass(frozen=True)
 class Mlem3dConfig:
     coarse_voxel_m: float = 0.5
@@ -178,6 +312,9 @@ class Mlem3dConfig:
     max_refined: int = 150  # at most this many voxels split per level
     cutoff_sigma: float = 3.0  # of the core ring profile
     near_m: float = 0.3  # voxels closer than this to an apex may be clipped by the quick test
+    # rows: "vector" (branch-free, SIMD, docs/performance.md) or "scalar" (the original loop,
+    # kept as the reference the vector rows are tested against)
+    kernel: str = "vector"
 
     def __post_init__(self) -> None:
         if not (0.01 <= self.coarse_voxel_m <= 5.0 and 0 <= self.levels <= 6):
@@ -188,6 +325,8 @@ class Mlem3dConfig:
             raise ValueError("refine_mass must be in (0, 1] and max_refined >= 1")
         if not 1.0 <= self.cutoff_sigma <= 6.0:
             raise ValueError("cutoff_sigma must be in [1, 6]")
+        if self.kernel not in ("vector", "scalar"):
+            raise ValueError(f"kernel must be 'vector' or 'scalar', got {self.kernel!r}")
 
     @property
     def final_voxel_m(self) -> float:
@@ -288,7 +427,16 @@ class Mlem3d:
         inv_s = np.where(sens > 0, 1.0 / np.maximum(sens, _TINY), 0.0)
         live = max(d.live_s, 1e-9)
         half_var = np.ascontiguousarray(vox.size**2 / 12.0)
-        voxels = MlemVoxels(vox.centres, half_var, float(half_var.max()))
+        hv_max = float(half_var.max())
+        if self.config.kernel == "vector":
+            c = vox.centres
+            voxels = DenseVoxels(
+                *(np.ascontiguousarray(c[:, a], dtype=np.float32) for a in range(3)),
+                half_var.astype(np.float32),
+                hv_max,
+            )
+        else:
+            voxels = MlemVoxels(vox.centres, half_var, hv_max)
         n = d.n
         parallel = n * len(vox) >= PARALLEL_MIN_PAIRS and numba.get_num_threads() > 1
         chunks = max(1, min(n, 4 * numba.get_num_threads())) if parallel else 1
@@ -298,7 +446,7 @@ class Mlem3d:
             np.zeros(chunks),
             np.zeros(chunks),
         )
-        em = _em_pass[parallel]
+        em = (_dense_pass if self.config.kernel == "vector" else _em_pass)[parallel]
         lam = np.ascontiguousarray(lam, dtype=np.float64)
         for _ in range(int(iterations)):
             em(self.events, voxels, self.constants, lam, lam_bg, buf)

@@ -1,0 +1,104 @@
+"""Issue 18's kernels against their references, and ``gamma-loc bench``'s machine line and
+``--compare``: the vectorised 3D MLEM rows reconstruct today's (scalar) image, the bench
+compares against a saved run and rejects a bad one in one line."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from ros_harness import run_cli
+
+from gamma_loc.cli.bench import change, load_saved, machine
+from gamma_loc.errors import CliError
+from gamma_loc.eval.bench import BenchResult
+from gamma_loc.geometry import make_pose, rpy_to_matrix
+from gamma_loc.mapping.mlem3d.mlem import Mlem3dConfig, reconstruct
+from gamma_loc.mapping.mlem3d.offline import data_from_dwells
+from gamma_loc.physics.isotopes import UCI_TO_BQ
+from gamma_loc.sim.camera import CameraSimulator
+from gamma_loc.sim.world import PointSource, World
+
+BOUNDS = np.array([[0.0, 0.0, 0.0], [5.0, 4.0, 2.5]])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
+    yield
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def hits_and_poses():
+    world = World(
+        sources=[PointSource("Cs-137", 150 * UCI_TO_BQ, np.array([3.1, 3.2, 1.1]))],
+        background_cps=5.0,
+    )
+    cam = CameraSimulator(world, 31)
+    poses, parts = [], []
+    for k, x in enumerate(np.linspace(0.8, 4.2, 5)):
+        pose = make_pose([x, 1.5, 0.5], rpy_to_matrix(0.0, 0.0, 0.5 * k))
+        parts.append(cam.simulate(pose, 40.0, 100.0 * k)[0])
+        poses.append(pose)
+    return parts, poses
+
+
+@pytest.mark.parametrize("klein_nishina", [True, False])
+def test_vector_rows_reconstruct_the_scalar_image(hits_and_poses, klein_nishina):
+    parts, poses = hits_and_poses
+    data = data_from_dwells(parts, poses, [40.0] * 5, "Cs-137")
+    # the row kernels' other branch (the response is calibrated with Klein-Nishina on: the
+    # MLEM only reads the flag, so flipping it after loading exercises both paths)
+    data.settings = replace(data.settings, klein_nishina=klein_nishina)
+    ours = reconstruct(data, BOUNDS, Mlem3dConfig(kernel="vector"))
+    ref = reconstruct(data, BOUNDS, Mlem3dConfig(kernel="scalar"))
+    # the same refinements (the voxel sets follow the images), the same image to 1e-4 relative
+    # in every voxel that holds 1e-4 of the peak (below that MLEM's near-zero voxels differ in
+    # their float rounding only), the same totals
+    assert np.array_equal(ours.voxels.centres, ref.voxels.centres)
+    a, b = ours.activity_bq, ref.activity_bq
+    held = b > 1e-4 * b.max()
+    assert held.sum() > 100
+    assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
+    assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
+    assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-4)
+    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-6)
+
+
+def test_kernel_name_is_checked():
+    with pytest.raises(ValueError, match="kernel"):
+        Mlem3dConfig(kernel="gpu")
+
+
+def _row(name: str, value: float, unit: str = "s") -> BenchResult:
+    return BenchResult(name=name, value=value, unit=unit, reference_value=1.0)
+
+
+def test_compare_reads_a_saved_run_and_reports_the_change(tmp_path):
+    saved = tmp_path / "run.json"
+    doc = {"benchmarks": [_row("a", 2.0).as_dict(), _row("b", 100.0, "1/s").as_dict()]}
+    saved.write_text(json.dumps(doc))
+    rows = load_saved(str(saved))
+    assert change(_row("a", 0.5), rows["a"]) == "x4.00 faster (was 2)"
+    assert change(_row("b", 50.0, "1/s"), rows["b"]) == "x0.50 slower (was 100)"
+    assert change(_row("a", 1.0, "ms"), rows["a"]).startswith("unit s -> ms")
+
+
+def test_machine_reports_cores_and_load():
+    m = machine()
+    assert m["cores"] >= 1 and len(m["load_average"]) == 3 and m["numba_threads"] >= 1
+
+
+@pytest.mark.parametrize("content", ["{not json", json.dumps({"benchmarks": [{"name": "a"}]})])
+def test_compare_with_a_bad_file_is_one_line_exit_2(tmp_path, content):
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    res = run_cli(["bench", "--only", "planner_decision", "--compare", str(bad)])
+    assert res.returncode == 2
+    assert str(bad) in res.stderr and res.stderr.strip().count("\n") == 0
+    with pytest.raises(CliError, match=r"bad\.json"):
+        load_saved(str(bad))
