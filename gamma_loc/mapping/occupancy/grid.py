@@ -167,7 +167,7 @@ class VoxelGrid:
             positives = 0
         else:
             positives = int(
-                kernels.project_update(
+                kernels.update_in_chunks(
                     self.prob,
                     *self.axes,
                     rot_t,

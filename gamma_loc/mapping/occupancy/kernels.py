@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -33,6 +34,7 @@ _A7 = np.float32(-0.1163966)
 _A9 = np.float32(0.0526137)
 _A11 = np.float32(-0.01170564)
 _TINY = np.float32(1e-30)
+PLANES_PER_CHUNK = 4  # x-planes a thread takes at a time (150 planes on the 15 m grid)
 
 
 @njit(inline="always", fastmath=True, cache=True)
@@ -166,6 +168,15 @@ def project_update(prob, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, 
             prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg
         )
     return positives
+
+
+def update_in_chunks(*args) -> int:
+    """:func:`project_update` with dynamic chunks of PLANES_PER_CHUNK planes: on a shared
+    machine one thread may get less of a core, and with static halves the update would wait
+    for it (set from Python: a chunk size set inside the kernel would keep numba from caching
+    it)."""
+    with numba.parallel_chunksize(PLANES_PER_CHUNK):
+        return int(project_update(*args))
 
 
 @njit(parallel=True, fastmath=True, cache=True)
