@@ -26,6 +26,11 @@ BENCHMARK_MODULES: dict[str, str] = {
     "decoder_hits_per_s": "gamma_loc.eval.bench.decoder",
     "fit_update_10k_events": "gamma_loc.eval.bench.fit_update",
     "fit_update_100k_events": "gamma_loc.eval.bench.fit_update",
+    "mlem3d_iteration_50k_events_64k_voxels": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_10k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_30k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_100k_events": "gamma_loc.eval.bench.mlem3d",
+    "mlem3d_update_300k_events": "gamma_loc.eval.bench.mlem3d",
 }
 
 LOWER_IS_BETTER = {"s", "ms"}
