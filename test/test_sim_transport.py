@@ -15,6 +15,7 @@ from gamma_loc.sim import transport as tr
 from gamma_loc.sim.camera import (
     BOUNDING_RADIUS_M,
     CRYSTAL_HALF_M,
+    POINT_DEPOSIT,
     RAYLEIGH_X0_PER_ANGSTROM,
     DetectorResponse,
     crystal_tables,
@@ -108,10 +109,11 @@ def test_random_generator_is_uniform_and_normal():
 
 
 def test_kernel_agrees_with_numpy_reference():
+    # the reference is the point-deposit model: compare with electron transport off
     n = 300_000
     src = np.array([0.3, -0.2, 1.0])
     ca = float(np.sqrt(1 - (BOUNDING_RADIUS_M / np.linalg.norm(src)) ** 2))
-    resp = DetectorResponse().as_array()
+    resp = DetectorResponse().as_array(POINT_DEPOSIT)
     tables = crystal_tables().args()
     ref = reference.transport_point_source(
         n, src, ca, 661.657, np.random.default_rng(8), tables, resp

@@ -23,10 +23,19 @@ Output of :meth:`CameraSimulator.simulate`:
   where the photon came from (for a point source: towards the source, at the emission time);
   ``full_energy`` True when the photon (and its secondaries) left all its energy in the
   crystal and no pixel fell below threshold; ``deposited`` true deposited energy (keV, unblurred);
-  ``n_interactions`` energy-depositing interactions (before pixel merging); ``n_hits`` hits
-  recorded; ``order``: ``order[k]`` is the position, within the event's hits, of the k-th pixel
-  to be hit in time (-1 padding; the first 16 pixels); ``first_position`` the true (unblurred,
-  unpixelated) position of the first interaction, metres, camera frame.
+  ``n_interactions`` photon interactions that deposit energy (photoelectric, Compton, pair, of
+  the gamma and its scattered, annihilation and bremsstrahlung photons; before pixel merging;
+  reabsorbed fluorescence x-rays are *not* counted here, but in ``n_fluorescence``);
+  ``n_hits`` hits recorded; ``order``: ``order[k]`` is the position, within the event's hits, of
+  the k-th pixel to be hit in time (-1 padding; the first 16 pixels); ``first_position`` the true
+  (unblurred, unpixelated) position of the first interaction, metres, camera frame;
+  ``n_fluorescence`` K x-rays photoabsorbed in the crystal; ``n_electron_escapes`` electrons and
+  positrons that left the crystal; ``escaped`` energy that left the crystal (keV: photons,
+  electrons, and 2 m c^2 for an escaping positron), so that deposited + escaped = energy;
+  ``escaped_charged`` the part of it carried out by electrons and positrons.
+
+Physics options (:class:`TransportOptions`): electron transport on (the default camera) or off
+(the point-deposit model: each interaction's energy at its point), bremsstrahlung photons.
 """
 
 from __future__ import annotations
@@ -39,6 +48,8 @@ import numpy as np
 
 from gamma_loc.listmode import HIT_DTYPE
 from gamma_loc.physics import materials as mat
+from gamma_loc.physics.electrons import electron_kernel_table
+from gamma_loc.sim import electrons as el
 from gamma_loc.sim import transport as tr
 from gamma_loc.sim.world import PointSource, World
 
@@ -67,6 +78,10 @@ TRUTH_DTYPE = np.dtype(
         ("n_hits", "<i4"),
         ("order", "<i2", (tr.MAX_ORDER,)),
         ("first_position", "<f8", (3,)),
+        ("n_fluorescence", "<i4"),
+        ("n_electron_escapes", "<i4"),
+        ("escaped", "<f8"),
+        ("escaped_charged", "<f8"),
     ]
 )
 
@@ -125,8 +140,9 @@ class DetectorResponse:
             self.noise_fwhm_kev**2 + self.statistical_kev * e + (self.relative * e) ** 2
         )
 
-    def as_array(self) -> np.ndarray:
-        r = np.zeros(tr.N_RESPONSE)
+    def as_array(self, transport: TransportOptions | None = None) -> np.ndarray:
+        """The kernels' response/option vector (``transport`` default: electrons on)."""
+        r = np.zeros(el.N_RESPONSE)
         r[tr.R_HX], r[tr.R_HY], r[tr.R_HZ] = CRYSTAL_HALF_M
         r[tr.R_PITCH] = PIXEL_PITCH_M
         r[tr.R_NPIX] = PIXELS_PER_SIDE
@@ -136,7 +152,42 @@ class DetectorResponse:
         r[tr.R_C2] = self.relative**2
         r[tr.R_THRESHOLD] = self.threshold_kev
         r[tr.R_X0] = RAYLEIGH_X0_PER_ANGSTROM
+        (transport or TransportOptions()).fill(r)
         return r
+
+
+@dataclass(frozen=True)
+class TransportOptions:
+    """Charged-particle physics of the camera (see docs/simulation.md).
+
+    ``electrons``: condensed-history electron/positron transport (True, the default camera) or
+    the point-deposit model (False). ``bremsstrahlung``: emit bremsstrahlung photons above
+    ``brems_cut_kev`` (otherwise that energy is lost continuously along the track).
+    ``step_fraction``: step length / residual CSDA range. ``range_rejection_m``: a track whose
+    residual range is below this and cannot reach a face or a pixel boundary ends where it is.
+    ``cutoff_kev``: a track below this kinetic energy ends where it is (residual CSDA range
+    15 um at 50 keV; 10 keV is the lowest the tables allow).
+    """
+
+    electrons: bool = True
+    bremsstrahlung: bool = True
+    step_fraction: float = 0.2
+    range_rejection_m: float = 100e-6
+    brems_cut_kev: float = 10.0
+    cutoff_kev: float = 50.0
+
+    def fill(self, r: np.ndarray) -> None:
+        if not 0.0 < self.step_fraction <= 1.0:
+            raise ValueError(f"step_fraction must be in (0, 1], got {self.step_fraction}")
+        r[el.R_ELECTRONS] = 1.0 if self.electrons else 0.0
+        r[el.R_BREMS] = 1.0 if self.bremsstrahlung else 0.0
+        r[el.R_STEP_FRAC] = self.step_fraction
+        r[el.R_RANGE_REJECT] = self.range_rejection_m
+        r[el.R_BREMS_CUT] = self.brems_cut_kev
+        r[el.R_E_CUT] = self.cutoff_kev
+
+
+POINT_DEPOSIT = TransportOptions(electrons=False)
 
 
 class CrystalTables:
@@ -152,7 +203,7 @@ class CrystalTables:
         self.inv_dln = float(1.0 / (np.log(grid[1]) - np.log(grid[0])))
         # K fluorescence of elements whose K x-rays can travel (Cd, Te; not Zn at 8.6 keV)
         frac = m.photo_fraction_by_element(grid)
-        rows, edge, prob, ka, kb, pkb = [], [], [], [], [], []
+        rows, edge, pk, kyield, ka, kb, pkb = [], [], [], [], [], [], []
         for z, _ in m.composition:
             ka1, ka2 = float(mu(Flag.KA1, z)), float(mu(Flag.KA2, z))
             if ka1 < 15.0:
@@ -166,7 +217,8 @@ class CrystalTables:
             ratio = float(mu(Flag.BETA_ALPHA_RATIO, z))
             rows.append(frac[z])
             edge.append(k_edge)
-            prob.append((1.0 - 1.0 / jump) * float(mu(Flag.KYIELD, z)))
+            pk.append(1.0 - 1.0 / jump)
+            kyield.append(float(mu(Flag.KYIELD, z)))
             ka.append((2.0 * ka1 + ka2) / 3.0)  # K-alpha1 : K-alpha2 = 2 : 1
             kb.append(float(mu(Flag.KB1, z)))
             pkb.append(ratio / (1.0 + ratio))
@@ -174,19 +226,23 @@ class CrystalTables:
         if rows:
             rows.append(np.clip(1.0 - np.sum(rows, axis=0), 0.0, 1.0))
             edge.append(1e30)
-            prob += [0.0]
+            pk += [0.0]
+            kyield += [0.0]
             ka += [0.0]
             kb += [0.0]
             pkb += [0.0]
         g = grid.size
         self.fl_frac = np.ascontiguousarray(np.array(rows).reshape(len(rows), g))
-        # rows FL_EDGE, FL_PROB, FL_KA, FL_KB, FL_PKB of transport.py
-        self.fl = np.ascontiguousarray(np.array([edge, prob, ka, kb, pkb], dtype=float))
-        self.fl = self.fl.reshape(5, len(rows))
+        # rows FL_EDGE, FL_PK, FL_YIELD, FL_KA, FL_KB, FL_PKB of transport.py
+        fl = np.array([edge, pk, kyield, ka, kb, pkb], dtype=float)
+        self.fl = np.ascontiguousarray(fl.reshape(tr.N_FL_ROWS, len(rows)))
+        self.etab, self.eparam = electron_kernel_table(m.name)
 
     def args(self) -> tuple:
-        """(table, ln_e0, inv_dln, fl_frac, fl): the kernels' crystal arguments."""
-        return (self.table, self.ln_e0, self.inv_dln, self.fl_frac, self.fl)
+        """(table, ln_e0, inv_dln, fl_frac, fl, etab, eparam): the kernels' crystal arguments."""
+        return (
+            self.table, self.ln_e0, self.inv_dln, self.fl_frac, self.fl, self.etab, self.eparam
+        )  # fmt: skip
 
 
 _TABLES: CrystalTables | None = None
@@ -227,6 +283,8 @@ class CameraSimulator:
     ``pose_dt``: for a moving camera (pose given as a callable t -> 4x4 ``T_map_camera``), the
     pose is sampled at the middle of slices of at most this many seconds.
     ``chunk``: photons per kernel call (bounds the memory of one call).
+    ``transport``: charged-particle physics (default: electron transport on; ``POINT_DEPOSIT``
+    for the point-deposit model).
     """
 
     def __init__(
@@ -236,6 +294,7 @@ class CameraSimulator:
         response: DetectorResponse | None = None,
         pose_dt: float = 0.05,
         chunk: int = 1 << 17,
+        transport: TransportOptions | None = None,
     ) -> None:
         if not isinstance(world, World) and callable(world):
             world = world()
@@ -246,7 +305,8 @@ class CameraSimulator:
         self.response = response or DetectorResponse()
         self.pose_dt = float(pose_dt)
         self.chunk = int(chunk)
-        self._resp = self.response.as_array()
+        self.transport = transport or TransportOptions()
+        self._resp = self.response.as_array(self.transport)
         self._tables = crystal_tables()
         self._next_event = 0
         self._bg_photon_rate: float | None = None
@@ -420,6 +480,10 @@ def _assemble(parts, first_id: int) -> tuple[np.ndarray, np.ndarray]:
         truth["n_hits"][sl] = ev_i[:ne, tr.EI_NHITS]
         truth["order"][sl] = ev_order[:ne]
         truth["first_position"][sl] = ev_f[:ne, tr.EF_FX : tr.EF_FZ + 1]
+        truth["n_fluorescence"][sl] = ev_i[:ne, tr.EI_NFLUOR]
+        truth["n_electron_escapes"][sl] = ev_i[:ne, tr.EI_NESC]
+        truth["escaped"][sl] = ev_f[:ne, tr.EF_ESC]
+        truth["escaped_charged"][sl] = ev_f[:ne, tr.EF_ESC_CHARGED]
         times[sl] = t
         hs = slice(ih, ih + nh)
         for name, col in (("x", tr.HF_X), ("y", tr.HF_Y), ("z", tr.HF_Z), ("energy", tr.HF_E)):
@@ -442,6 +506,25 @@ def _assemble(parts, first_id: int) -> tuple[np.ndarray, np.ndarray]:
     return hits, truth
 
 
+def _kernel_batches(n_photons: int, seed: int, kernel) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Run ``kernel(n, seed, out)`` (a transport.run_* call) over chunks of ``n_photons``:
+    (hits, truth, stats) with event ids 0.. and t = 0."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    stats = {"photons": int(n_photons), "entered": 0, "interacted": 0}
+    left = int(n_photons)
+    while left > 0:
+        n = min(left, 1 << 17)
+        out = tr.new_outputs(n, 2 * n + 4 * tr.MAX_PIXELS_PER_EVENT)
+        done, n_ev, n_hit, n_in, n_int = kernel(n, int(rng.integers(0, 2**32 - 1)), out)
+        parts.append((_Batch(out, n_ev, n_hit, 0), np.zeros(n_ev)))
+        stats["entered"] += n_in
+        stats["interacted"] += n_int
+        left -= done
+    hits, truth = _assemble(parts, 0)
+    return hits, truth, stats
+
+
 def simulate_beam(
     energy_keV: float,
     n_photons: int,
@@ -449,29 +532,46 @@ def simulate_beam(
     direction,
     seed: int = 0,
     response: DetectorResponse | None = None,
+    transport: TransportOptions | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """A pencil beam of ``n_photons`` at ``energy_keV`` from ``origin`` along ``direction``
     (camera frame, metres), for tests and calibration: (hits, truth, stats) with event ids 0..
     and t = 0; ``stats`` counts the photons that ``entered`` the crystal and that ``interacted``
-    in it at least once (any process, Rayleigh included)."""
-    resp = (response or DetectorResponse()).as_array()
+    in it at least once (any process, Rayleigh included). ``transport``: as for
+    :class:`CameraSimulator`."""
+    resp = (response or DetectorResponse()).as_array(transport)
     d = np.asarray(direction, dtype=float)
     d = d / np.linalg.norm(d)
-    rng = np.random.default_rng(seed)
-    parts = []
-    stats = {"photons": int(n_photons), "entered": 0, "interacted": 0}
-    left = int(n_photons)
-    while left > 0:
-        n = min(left, 1 << 17)
-        energies = np.full(n, float(energy_keV))
-        out = tr.new_outputs(n, 2 * n + 4 * tr.MAX_PIXELS_PER_EVENT)
-        done, n_ev, n_hit, n_in, n_int = tr.run_beam(
-            energies, int(rng.integers(0, 2**32 - 1)), np.asarray(origin, float), d,
-            *crystal_tables().args(), resp, out,
-        )  # fmt: skip
-        parts.append((_Batch(out, n_ev, n_hit, 0), np.zeros(n_ev)))
-        stats["entered"] += n_in
-        stats["interacted"] += n_int
-        left -= done
-    hits, truth = _assemble(parts, 0)
-    return hits, truth, stats
+    o = np.asarray(origin, float)
+    tables = crystal_tables().args()
+
+    def kernel(n, seed_n, out):
+        return tr.run_beam(np.full(n, float(energy_keV)), seed_n, o, d, *tables, resp, out)
+
+    return _kernel_batches(n_photons, seed, kernel)
+
+
+def simulate_point_source(
+    energy_keV: float,
+    n_photons: int,
+    position,
+    seed: int = 0,
+    response: DetectorResponse | None = None,
+    transport: TransportOptions | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``n_photons`` of ``energy_keV`` from the point ``position`` (camera frame, m) into the
+    cone subtending the crystal, as :class:`CameraSimulator` emits them: (hits, truth, stats)
+    as from :func:`simulate_beam`."""
+    resp = (response or DetectorResponse()).as_array(transport)
+    p = np.asarray(position, dtype=float)
+    dist = float(np.linalg.norm(p))
+    cos_a = (
+        float(np.sqrt(1.0 - (BOUNDING_RADIUS_M / dist) ** 2)) if dist > BOUNDING_RADIUS_M else -1
+    )
+    lines, cdf = np.array([float(energy_keV)]), np.array([1.0])
+    tables = crystal_tables().args()
+
+    def kernel(n, seed_n, out):
+        return tr.run_point_source(n, seed_n, p, cos_a, lines, cdf, *tables, resp, out)
+
+    return _kernel_batches(n_photons, seed, kernel)

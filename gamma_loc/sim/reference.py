@@ -1,9 +1,11 @@
 """Plain-numpy photon transport and response: the benchmark's reference and a cross-check.
 
-Same physics and tables as :mod:`gamma_loc.sim.transport` (photoelectric with K fluorescence,
-Klein-Nishina Compton, Rayleigh, pair production; pixel merge, depth and energy blur, threshold),
-written as array operations over the photons still alive, one interaction step at a time. It
-draws its random numbers from numpy, so it agrees with the kernel in distribution only.
+Same photon physics and tables as :mod:`gamma_loc.sim.transport` (photoelectric with K
+fluorescence, Klein-Nishina Compton, Rayleigh, pair production; pixel merge, depth and energy
+blur, threshold) in the *point-deposit* model (no electron transport: it matches the kernel run
+with ``TransportOptions(electrons=False)``), written as array operations over the photons still
+alive, one interaction step at a time. It draws its random numbers from numpy, so it agrees with
+the kernel in distribution only.
 """
 
 from __future__ import annotations
@@ -86,8 +88,9 @@ def transport_point_source(
     Returns per-event arrays: ``photon`` (index), ``n_hits``, ``energy`` (measured sum, keV) and
     per-hit ``hit_event``, ``hit_energy``, ``hit_pixel``; plus ``entered`` (count).
     """
-    table, ln_e0, inv_dln, fl_frac, fl = tables
-    fl_edge, fl_prob, fl_ka, fl_kb, fl_pkb = (fl[k] for k in range(5))
+    table, ln_e0, inv_dln, fl_frac, fl = tables[:5]  # (the electron tables are not used)
+    fl_edge, fl_ka, fl_kb, fl_pkb = fl[tr.FL_EDGE], fl[tr.FL_KA], fl[tr.FL_KB], fl[tr.FL_PKB]
+    fl_prob = fl[tr.FL_PK] * fl[tr.FL_YIELD]
     h = np.array([resp[tr.R_HX], resp[tr.R_HY], resp[tr.R_HZ]])
     src = np.asarray(src, dtype=float)
     axis = -src / np.linalg.norm(src)

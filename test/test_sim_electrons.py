@@ -1,0 +1,212 @@
+"""Electron transport in the crystal: the ESTAR data, the condensed-history tracks against their
+tables, escapes, energy conservation, truth counts, and the camera-level consequences (pixel
+multiplicity and full-energy fraction with the point-deposit model side by side)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.stats import kstest
+
+from gamma_loc.physics import electrons as el
+from gamma_loc.physics.compton import MC2_KEV
+from gamma_loc.physics.materials import get_material
+from gamma_loc.sim import electrons as ek
+from gamma_loc.sim import transport as tr
+from gamma_loc.sim.camera import (
+    POINT_DEPOSIT,
+    DetectorResponse,
+    TransportOptions,
+    simulate_beam,
+    simulate_point_source,
+)
+
+CZT = get_material("CdZnTe")
+CO60_KEV = 1332.492
+CS137_KEV = 661.657
+
+
+def test_shipped_table_is_what_the_estar_library_computes():
+    shipped = el.estar_table("CdZnTe")
+    fresh = el.compute_estar_table(CZT)
+    assert fresh.mean_excitation_ev == pytest.approx(shipped.mean_excitation_ev, rel=1e-4)
+    for name in ("energy_mev", "collision_mev_cm2_g", "radiative_mev_cm2_g", "csda_g_cm2"):
+        np.testing.assert_allclose(getattr(shipped, name), getattr(fresh, name), rtol=1e-5)
+
+
+def test_range_integration_reproduces_published_estar_water_and_cdte_mean_excitation():
+    from star import electron
+
+    # NIST ESTAR, liquid water: CSDA ranges (g/cm^2) at 0.01, 0.1, 1, 10 MeV
+    water = electron.calculate_stopping_power(electron.PredefinedMaterials.WATER_LIQUID)
+    r = el.csda_range_g_cm2(water["energy"], water["stopping_power_total"])
+    published = {0.01: 2.515e-4, 0.1: 1.431e-2, 1.0: 0.4367, 10.0: 4.975}
+    for e_mev, ref in published.items():
+        assert np.interp(e_mev, water["energy"], r) == pytest.approx(ref, rel=3e-3), e_mev
+    # ESTAR's compound rule (Bragg additivity, elemental I x 1.13) gives its CdTe I = 539.3 eV
+    cdte = electron.load_material(electron.PredefinedMaterials.CADMIUM_TELLURIDE)
+    elemental = {48: 469.0, 52: 485.0}
+    mass = {z: float(electron.DATA_ATB[z - 1]) for z in elemental}
+    comp = tuple(zip(cdte.mz.tolist(), cdte.wt.tolist(), strict=True))
+    i_ev = el.bragg_mean_excitation_ev(comp, elemental, mass)
+    assert i_ev == pytest.approx(float(cdte.ionisation_potential), rel=1e-3)
+
+
+def _big_crystal_resp(**options) -> np.ndarray:
+    """Response vector of a 1 m crystal with one huge pixel: no escapes, no boundaries."""
+    resp = DetectorResponse().as_array(TransportOptions(**options))
+    resp[tr.R_HX] = resp[tr.R_HY] = resp[tr.R_HZ] = 1.0
+    resp[tr.R_PITCH] = 2.0
+    resp[tr.R_NPIX] = 1
+    return resp
+
+
+@pytest.mark.parametrize("energy", [100.0, 200.0, 500.0, 1000.0, 2000.0])
+def test_mean_track_length_is_the_csda_range(energy):
+    etab, ep = el.electron_kernel_table()
+    resp = _big_crystal_resp(cutoff_kev=10.0, range_rejection_m=0.0, bremsstrahlung=False)
+    out = ek.track_many(energy, 4000, int(energy), etab, ep, resp)
+    table = el.estar_table()
+    expected = float(table.csda_range_m(energy))
+    measured = out[:, 0].mean() + float(table.csda_range_m(10.0))  # + the residual range
+    assert measured == pytest.approx(expected, rel=0.05)
+    np.testing.assert_allclose(out[:, 1], energy, rtol=1e-9)  # all deposited
+    # with bremsstrahlung on, the mean energy loss is unchanged: photons carry part of it
+    resp_b = _big_crystal_resp(cutoff_kev=10.0, range_rejection_m=0.0)
+    out_b = ek.track_many(energy, 4000, int(energy) + 1, etab, ep, resp_b)
+    assert out_b[:, 0].mean() + float(table.csda_range_m(10.0)) == pytest.approx(
+        expected, rel=0.05
+    )
+
+
+def test_kernel_range_table_is_the_estar_table():
+    etab, _ = el.electron_kernel_table()
+    t = np.geomspace(el.T_MIN_KEV, el.T_MAX_KEV, el.KERNEL_GRID)
+    table = el.estar_table()
+    e = table.energy_mev * 1e3
+    sel = (e >= 100) & (e <= 2000)
+    np.testing.assert_allclose(
+        np.interp(np.log(e[sel]), np.log(t), etab[el.E_RANGE]),
+        table.csda_g_cm2[sel] / table.density_g_cm3 * 1e-2,
+        rtol=1e-3,
+    )
+    # ranges in CdZnTe from 0.1 to 2 MeV: 47 um .. 2.7 mm
+    assert 40e-6 < float(table.csda_range_m(100.0)) < 55e-6
+    assert 2.4e-3 < float(table.csda_range_m(2000.0)) < 2.9e-3
+
+
+def _sauter_pdf(c, t_kev):
+    gam = 1 + t_kev / MC2_KEV
+    beta = np.sqrt(1 - 1 / gam**2)
+    return (
+        (1 - c**2) / (1 - beta * c) ** 4 * (1 + 0.5 * gam * (gam - 1) * (gam - 2) * (1 - beta * c))
+    )
+
+
+@pytest.mark.parametrize("t_kev", [30.0, 300.0, 1000.0])
+def test_sauter_sampler_matches_its_law(t_kev):
+    norm = quad(_sauter_pdf, -1, 1, args=(t_kev,), limit=200, points=[0.9, 0.99])[0]
+
+    def cdf(x):
+        return np.array([quad(_sauter_pdf, -1, v, args=(t_kev,), limit=200)[0] for v in x]) / norm
+
+    s = tr.sample_sauter_many(t_kev, 20_000, 3)
+    grid = np.linspace(-1, 1, 4001)
+    table = cdf(grid)
+    assert kstest(s, lambda x: np.interp(x, grid, table)).pvalue > 1e-3
+
+
+def test_pencil_beam_escape_fraction_grows_with_energy():
+    # a beam into the centre of the 2 x 2 cm face: electrons escape (backscatter out of the
+    # entrance face, leave through the sides) more often as their ranges grow
+    shares = []
+    for energy in (200.0, CS137_KEV, CO60_KEV, 2614.5):
+        _, truth, stats = simulate_beam(energy, 100_000, [3e-4, 3e-4, 0.05], [0, 0, -1], seed=2)
+        shares.append(np.count_nonzero(truth["n_electron_escapes"]) / stats["interacted"])
+    assert shares[0] < 3e-3  # 200 keV: ranges < 0.13 mm, only from the entrance face
+    assert all(a < b for a, b in itertools.pairwise(shares)), shares
+    assert 0.005 < shares[2] < 0.05, shares
+
+
+@pytest.mark.parametrize("energy", [CS137_KEV, CO60_KEV, 2614.5])
+def test_energy_conservation_per_event(energy):
+    # a beam near a corner: photons, fluorescence, electrons and positrons all escape
+    _, truth, _ = simulate_beam(energy, 40_000, [0.0092, 0.0093, 0.0076], [0.05, 0, -1], seed=7)
+    assert np.count_nonzero(truth["n_electron_escapes"]) > 20
+    balance = truth["deposited"] + truth["escaped"] - truth["energy"]
+    assert np.max(np.abs(balance)) < 1e-6 * energy
+    assert np.all(truth["escaped_charged"] <= truth["escaped"] + 1e-9)
+    assert np.all((truth["escaped_charged"] > 0) == (truth["n_electron_escapes"] > 0))
+
+
+def test_truth_counts_fluorescence_apart_from_interactions():
+    _, truth, _ = simulate_beam(CS137_KEV, 60_000, [3e-4, 3e-4, 0.05], [0, 0, -1], seed=8)
+    full = truth["full_energy"]
+    single_site = np.mean(truth["n_interactions"][full] == 1)
+    with_fluor = np.mean(truth["n_fluorescence"][full] > 0)
+    single_site_or_fluor = np.mean(
+        truth["n_interactions"][full] + truth["n_fluorescence"][full] == 1
+    )
+    assert 0.25 < single_site < 0.45  # a third of full-energy events are one photon interaction
+    assert with_fluor > 0.5  # most full-energy events end in a K-shell photoabsorption
+    assert single_site_or_fluor < 0.15  # (counting the x-rays as sites was the old meaning)
+
+
+def _shares(truth):
+    full = truth["full_energy"]
+    n = np.minimum(truth["n_hits"][full], 4)
+    return np.bincount(n, minlength=5)[1:] / full.sum(), truth["n_hits"][full].mean()
+
+
+@pytest.fixture(scope="module")
+def point_source_runs():
+    """Face-on point source at 1 m, 662 and 1332 keV, both models (the issue's geometry)."""
+    runs = {}
+    for energy in (CS137_KEV, CO60_KEV):
+        for name, transport in (("point", POINT_DEPOSIT), ("electrons", None)):
+            _, truth, stats = simulate_point_source(
+                energy, 600_000, [0, 0, 1.0], seed=11, transport=transport
+            )
+            runs[energy, name] = truth, stats
+    return runs
+
+
+def test_track_spread_moves_the_1332_kev_multiplicity(point_source_runs):
+    (p1, _, p3, p4), mean_p = _shares(point_source_runs[CO60_KEV, "point"][0])
+    (e1, _, e3, e4), mean_e = _shares(point_source_runs[CO60_KEV, "electrons"][0])
+    # single-pixel share down (Geant4: the point model is 10-15 % high), 3 and 4+ pixels up
+    assert e1 < 0.93 * p1
+    assert e3 > p3 and e4 > p4
+    assert mean_e > mean_p
+    # at 662 keV the change is smaller (shorter tracks)
+    (q1, *_), _ = _shares(point_source_runs[CS137_KEV, "point"][0])
+    (f1, *_), _ = _shares(point_source_runs[CS137_KEV, "electrons"][0])
+    assert abs(f1 / q1 - 1) < abs(e1 / p1 - 1)
+
+
+def test_full_energy_fraction_drops_by_the_escape_fraction():
+    # bremsstrahlung off, so photon transport is the same in both models: the fraction of
+    # entering photons whose energy is all deposited drops by the share of photon-contained
+    # events (no photon left the crystal) in which an electron or positron leaves it
+    def run(transport):
+        _, truth, stats = simulate_point_source(
+            CO60_KEV, 2_000_000, [0, 0, 1.0], seed=12, transport=transport
+        )
+        absorbed = np.count_nonzero(np.abs(truth["escaped"]) < 1e-6) / stats["entered"]
+        return truth, absorbed, stats["entered"]
+
+    _, absorbed_point, n_point = run(POINT_DEPOSIT)
+    truth, absorbed_el, n_el = run(TransportOptions(bremsstrahlung=False))
+    contained = np.abs(truth["escaped"] - truth["escaped_charged"]) < 1e-6
+    escape_share = np.mean(truth["n_electron_escapes"][contained] > 0)
+    predicted = absorbed_point * (1 - escape_share)
+    sigma = np.hypot(
+        np.sqrt(absorbed_point * (1 - absorbed_point) / n_point),
+        np.sqrt(absorbed_el * (1 - absorbed_el) / n_el),
+    )
+    assert 0.01 < escape_share < 0.1
+    assert absorbed_point - absorbed_el > 5 * sigma  # the drop is resolved
+    assert abs(absorbed_el - predicted) < 4 * sigma, (absorbed_point, absorbed_el, predicted)
