@@ -142,17 +142,19 @@ def test_energy_conservation_per_event(energy):
     assert np.all((truth["escaped_charged"] > 0) == (truth["n_electron_escapes"] > 0))
 
 
-def test_truth_counts_fluorescence_apart_from_interactions():
-    _, truth, _ = simulate_beam(CS137_KEV, 60_000, [3e-4, 3e-4, 0.05], [0, 0, -1], seed=8)
-    full = truth["full_energy"]
-    single_site = np.mean(truth["n_interactions"][full] == 1)
-    with_fluor = np.mean(truth["n_fluorescence"][full] > 0)
-    single_site_or_fluor = np.mean(
-        truth["n_interactions"][full] + truth["n_fluorescence"][full] == 1
+@pytest.mark.parametrize("transport", [POINT_DEPOSIT, None], ids=["point", "electrons"])
+def test_truth_counts_fluorescence_apart_from_interactions(transport):
+    _, truth, _ = simulate_beam(
+        CS137_KEV, 60_000, [3e-4, 3e-4, 0.05], [0, 0, -1], seed=8, transport=transport
     )
-    assert 0.25 < single_site < 0.45  # a third of full-energy events are one photon interaction
-    assert with_fluor > 0.5  # most full-energy events end in a K-shell photoabsorption
-    assert single_site_or_fluor < 0.15  # (counting the x-rays as sites was the old meaning)
+    full = truth["full_energy"]
+    n_inter, n_fluor = truth["n_interactions"][full], truth["n_fluorescence"][full]
+    # about a third of the full-energy events are a single photon interaction (the issue: 33 %
+    # with the x-rays left out, 9 % when they were counted as interactions); with electron
+    # transport a few more sites come from bremsstrahlung photons
+    assert (0.25 if transport else 0.2) < np.mean(n_inter == 1) < 0.45
+    assert np.mean(n_fluor > 0) > 0.5  # most end in a K-shell photoabsorption
+    assert np.mean(n_inter + n_fluor == 1) < 0.15  # what the old count said
 
 
 def _shares(truth):

@@ -172,7 +172,7 @@ class TransportOptions:
     electrons: bool = True
     bremsstrahlung: bool = True
     step_fraction: float = 0.2
-    range_rejection_m: float = 100e-6
+    range_rejection_m: float = 200e-6
     brems_cut_kev: float = 10.0
     cutoff_kev: float = 50.0
 

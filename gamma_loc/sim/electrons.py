@@ -107,6 +107,31 @@ def rotate(dx, dy, dz, cos_t, phi):
 
 
 @numba.njit(**_JIT)
+def rotate_random(dx, dy, dz, cos_t, rs):
+    """Turn (dx, dy, dz) by polar angle acos(cos_t) and a uniform azimuth (drawn from the unit
+    disc: no trigonometry)."""
+    while True:
+        a = 2.0 * uniform(rs) - 1.0
+        b = 2.0 * uniform(rs) - 1.0
+        q = a * a + b * b
+        if 0.0 < q <= 1.0:
+            break
+    q = 1.0 / math.sqrt(q)
+    cp = a * q
+    sp = b * q
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+    if abs(dz) > 0.99999999:
+        s = 1.0 if dz > 0.0 else -1.0
+        return sin_t * cp, sin_t * sp, s * cos_t
+    t = math.sqrt(1.0 - dz * dz)
+    nx = dx * cos_t + sin_t * (dx * dz * cp - dy * sp) / t
+    ny = dy * cos_t + sin_t * (dy * dz * cp + dx * sp) / t
+    nz = dz * cos_t - sin_t * cp * t
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx / n, ny / n, nz / n
+
+
+@numba.njit(**_JIT)
 def isotropic(rs):
     c = 2.0 * uniform(rs) - 1.0
     s = math.sqrt(max(0.0, 1.0 - c * c))
@@ -161,10 +186,17 @@ def push_photon(st, ns, x, y, z, dx, dy, dz, e, path, kind):
 
 @numba.njit(**_JIT)
 def sample_gamma(mean, var, rs):
-    """Gamma deviate with the given mean and variance (Marsaglia-Tsang; shape < 1 boosted)."""
+    """Gamma deviate with the given mean and variance (Marsaglia-Tsang, shape < 1 boosted; from
+    shape 4 on its normal-cube proposal alone, Wilson-Hilferty: skewness right within 2 %)."""
     if var <= 0.0 or mean <= 0.0:
         return max(mean, 0.0)
     k = mean * mean / var
+    if k >= 4.0:
+        # Wilson-Hilferty: the Marsaglia-Tsang proposal without its (rarely failing) rejection
+        d = k - 1.0 / 3.0
+        x, _ = normal_pair(rs)
+        v = 1.0 + x / math.sqrt(9.0 * d)
+        return max(d * v * v * v, 0.0) * var / mean
     boost = 1.0
     if k < 1.0:
         boost = uniform(rs) ** (1.0 / k)
@@ -245,23 +277,20 @@ def _row(tab, row, i, u):
 
 
 @numba.njit(**_JIT)
-def _boundary_distance(px, py, pz, resp):
-    """Shortest distance to a crystal face or to a pixel boundary in x or y."""
-    d = min(resp[R_HX] - abs(px), resp[R_HY] - abs(py), resp[R_HZ] - abs(pz))
+def _pixel_boundary_distance(px, py, resp):
+    """Shortest distance to a pixel boundary in x or y."""
     pitch = resp[R_PITCH]
     half_span = 0.5 * pitch * resp[R_NPIX]
     fx = (px + half_span) / pitch
     fx -= math.floor(fx)
     fy = (py + half_span) / pitch
     fy -= math.floor(fy)
-    return min(d, pitch * min(fx, 1.0 - fx, fy, 1.0 - fy))
+    return pitch * min(fx, 1.0 - fx, fy, 1.0 - fy)
 
 
-@numba.njit(**_JIT)
-def _emit_bremsstrahlung(px, py, pz, dx, dy, dz, t, n_expected, k_cut, path, st, ns, rs):
-    """At most one bremsstrahlung photon above k_cut (spectrum ~ 1/k); returns (k, ns)."""
-    if n_expected <= 0.0 or t <= k_cut or uniform(rs) >= n_expected:
-        return 0.0, ns
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # rare: a call
+def _bremsstrahlung_photon(px, py, pz, dx, dy, dz, t, k_cut, path, st, ns, rs):
+    """A bremsstrahlung photon above k_cut (spectrum ~ 1/k) on the stack: (k, stack size)."""
     k = k_cut * (t / k_cut) ** uniform(rs)
     theta = sample_tsai_angle(t + MC2_KEV, rs)
     ux, uy, uz = rotate(dx, dy, dz, math.cos(theta), 2.0 * math.pi * uniform(rs))
@@ -271,7 +300,19 @@ def _emit_bremsstrahlung(px, py, pz, dx, dy, dz, t, n_expected, k_cut, path, st,
     return k, ns2
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # rare: a call
+def _escape(px, py, pz, dx, dy, dz, t_out, e_in, h, path, positron, dep, nd, resp, info):
+    """The track leaves the crystal: ``e_in`` deposited ``h`` along (dx, dy, dz), the rest
+    (``t_out`` - e_in, plus 2 m c^2 for a positron: its annihilation) escapes."""
+    nd = deposit(dep, nd, px + h * dx, py + h * dy, pz + h * dz, e_in, path + h, resp)
+    out = t_out - e_in + (2.0 * MC2_KEV if positron else 0.0)
+    info[I_NESC] += 1.0
+    info[I_ESC_E] += out
+    info[I_ESC_CHARGED] += out
+    return nd
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # once per positron: a call
 def _annihilate(px, py, pz, path, st, ns, dep, nd, resp, rs):
     """A positron at rest: two back-to-back 511 keV photons (deposited here if no room)."""
     ux, uy, uz = isotropic(rs)
@@ -304,7 +345,7 @@ def _step_loss(t, ln_t, i, u, etab, ep, resp, n_t):
     return s, max(de, 0.0), var, n_brems, lam - _row(etab, E_LAMBDA_OF_R, j, v)
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # a call: keeps compile time down
 def track_electron(
     px, py, pz, dx, dy, dz, t, path, positron, etab, ep, resp, dep, nd, st, ns, info, rs
 ):  # fmt: skip
@@ -316,49 +357,44 @@ def track_electron(
     t_cut = max(resp[R_E_CUT], ep[P_T_MIN])
     path0 = path
     while True:
-        if t <= t_cut:
-            nd = deposit(dep, nd, px, py, pz, t, path, resp)
-            break
-        ln_t = math.log(t)
-        i, u = _grid(ln_t, ep[P_LN_T0], ep[P_INV_DLNT], n_t)
-        r = _row(etab, E_RANGE, i, u)
-        if r < resp[R_RANGE_REJECT] and r < _boundary_distance(px, py, pz, resp):
+        stop = t <= t_cut
+        if not stop:
+            ln_t = math.log(t)
+            i, u = _grid(ln_t, ep[P_LN_T0], ep[P_INV_DLNT], n_t)
+            r = _row(etab, E_RANGE, i, u)
+            d_face = min(hx - abs(px), hy - abs(py), hz - abs(pz))
+            stop = r < resp[R_RANGE_REJECT] and r < d_face
+            stop = stop and r < _pixel_boundary_distance(px, py, resp)
+        if stop:  # cut-off or range rejection: the rest is deposited here
             nd = deposit(dep, nd, px, py, pz, t, path, resp)
             break
         s, de_mean, var, n_brems, n_mfp = _step_loss(t, ln_t, i, u, etab, ep, resp, n_t)
         de = t if de_mean >= t else min(sample_gamma(de_mean, var, rs), t)
-        # random hinge: first leg
+        # random hinge: first leg (a face can only be crossed in a step longer than d_face)
         leg = uniform(rs) * s
-        t_exit = exit_distance(px, py, pz, dx, dy, dz, hx, hy, hz)
+        near = s >= d_face
+        t_exit = exit_distance(px, py, pz, dx, dy, dz, hx, hy, hz) if near else 1e300
         if t_exit < leg:
-            e_in = de * t_exit / s
-            h = 0.5 * t_exit
-            nd = deposit(dep, nd, px + h * dx, py + h * dy, pz + h * dz, e_in, path + h, resp)
-            out = t - e_in + (2.0 * MC2_KEV if positron else 0.0)
-            info[I_NESC] += 1.0
-            info[I_ESC_E] += out
-            info[I_ESC_CHARGED] += out
-            info[I_TRACK] = path + h - path0
+            nd = _escape(px, py, pz, dx, dy, dz, t, de * t_exit / s, 0.5 * t_exit, path,
+                         positron, dep, nd, resp, info)  # fmt: skip
+            info[I_TRACK] = path + t_exit - path0
             return nd, ns
         px += leg * dx
         py += leg * dy
         pz += leg * dz
         path += leg
-        k, ns = _emit_bremsstrahlung(
-            px, py, pz, dx, dy, dz, t - de, n_brems, resp[R_BREMS_CUT], path, st, ns, rs
-        )
+        k = 0.0
+        if n_brems > 0.0 and t - de > resp[R_BREMS_CUT] and uniform(rs) < n_brems:
+            k, ns = _bremsstrahlung_photon(
+                px, py, pz, dx, dy, dz, t - de, resp[R_BREMS_CUT], path, st, ns, rs
+            )
         # deflection at the hinge, then the second leg
-        c = sample_vmf_cos(math.exp(-n_mfp), rs)
-        dx, dy, dz = rotate(dx, dy, dz, c, 2.0 * math.pi * uniform(rs))
+        dx, dy, dz = rotate_random(dx, dy, dz, sample_vmf_cos(math.exp(-n_mfp), rs), rs)
         leg2 = s - leg
-        t_exit = exit_distance(px, py, pz, dx, dy, dz, hx, hy, hz)
+        t_exit = exit_distance(px, py, pz, dx, dy, dz, hx, hy, hz) if near else 1e300
         if t_exit < leg2:
-            e_in = de * (leg + t_exit) / s
-            nd = deposit(dep, nd, px, py, pz, e_in, path, resp)
-            out = t - k - e_in + (2.0 * MC2_KEV if positron else 0.0)
-            info[I_NESC] += 1.0
-            info[I_ESC_E] += out
-            info[I_ESC_CHARGED] += out
+            nd = _escape(px, py, pz, dx, dy, dz, t - k, de * (leg + t_exit) / s, 0.0, path,
+                         positron, dep, nd, resp, info)  # fmt: skip
             info[I_TRACK] = path + t_exit - path0
             return nd, ns
         nd = deposit(dep, nd, px, py, pz, de, path, resp)

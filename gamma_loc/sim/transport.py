@@ -196,7 +196,7 @@ def _sample_kn(e_kev, rs):
             return c
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # a call: compile time
 def _charged(px, py, pz, dx, dy, dz, t, path, positron, resp, dep, nd, st, ns, rs):
     """An electron/positron born at p: queued for tracking, or (point-deposit model, or no room
     on the stack) absorbed at p, a positron annihilating there."""
@@ -213,7 +213,7 @@ def _charged(px, py, pz, dx, dy, dz, t, path, positron, resp, dep, nd, st, ns, r
     return nd, ns
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # a call: compile time
 def _photoabsorb(px, py, pz, dx, dy, dz, e, path, i, u, fl_frac, fl, resp, dep, nd, st, ns, rs):
     """Photoelectric absorption: the element, its K shell and K x-ray, the photoelectron."""
     binding = 0.0
@@ -244,7 +244,7 @@ def _photoabsorb(px, py, pz, dx, dy, dz, e, path, i, u, fl_frac, fl, resp, dep, 
     return _charged(px, py, pz, ux, uy, uz, e - binding, path, False, resp, dep, nd, st, ns, rs)
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)  # a call: compile time
 def _pair(px, py, pz, dx, dy, dz, e, path, resp, dep, nd, st, ns, rs):
     """Pair production: electron and positron share E - 2 m c^2 (uniformly)."""
     if e <= 2.0 * MC2_KEV:
