@@ -55,8 +55,11 @@ def test_the_grid_is_refined_where_the_source_is(reconstruction):
     vox = res.voxels
     near = np.linalg.norm(vox.centres - SOURCE, axis=1) < 0.2
     assert vox.size[near].min() == pytest.approx(cfg.final_voxel_m)
+    # far from the source most of the grid stays coarse (with electron transport the images are
+    # more diffuse, issue #19: 50-60 % of the far voxels' volume-children come from refined
+    # parents, 20-47 % with point deposits, seeds 31-33; refining everywhere would give ~100 %)
     far = np.linalg.norm(vox.centres - SOURCE, axis=1) > 2.0
-    assert np.median(vox.size[far]) == pytest.approx(cfg.coarse_voxel_m)
+    assert np.mean(vox.size[far] < cfg.coarse_voxel_m) < 0.7
     assert [lv["voxels"] for lv in res.levels] == sorted(lv["voxels"] for lv in res.levels)
     # the refined set still tiles the box: volumes add up to the coarse grid's
     coarse = VoxelSet.grid(BOUNDS, cfg.coarse_voxel_m)

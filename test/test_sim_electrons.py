@@ -82,6 +82,22 @@ def test_mean_track_length_is_the_csda_range(energy):
     )
 
 
+def test_backscatter_from_a_thick_crystal_matches_measured_coefficients():
+    # electrons hitting the 1.5 cm face head-on: the backscattered share is what multiple
+    # scattering decides. Measured coefficients of Z = 47-50 targets are 0.35-0.40 from 0.1 to
+    # 1 MeV, falling slowly above (Tabata, Ito & Okabe, NIM 94 (1971) 509)
+    etab, ep = el.electron_kernel_table()
+    resp = _big_crystal_resp(cutoff_kev=10.0, range_rejection_m=0.0, bremsstrahlung=False)
+    resp[tr.R_HZ] = 0.0075
+    eta = {}
+    for energy in (100.0, 300.0, 1000.0, 2000.0):
+        out = ek.track_many(energy, 20_000, 5, etab, ep, resp, 0.0075 * (1 - 1e-9), -1.0)
+        eta[energy] = np.mean(out[:, 2] > 0)
+        np.testing.assert_allclose(out[:, 1] + out[:, 2], energy, rtol=1e-9)
+    assert all(0.3 < eta[e] < 0.45 for e in (100.0, 300.0, 1000.0)), eta
+    assert 0.2 < eta[2000.0] < eta[300.0], eta
+
+
 def test_kernel_range_table_is_the_estar_table():
     etab, _ = el.electron_kernel_table()
     t = np.geomspace(el.T_MIN_KEV, el.T_MAX_KEV, el.KERNEL_GRID)

@@ -410,8 +410,8 @@ def track_electron(
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
-def track_many(t_kev, n, seed, etab, ep, resp):
-    """``n`` electrons of ``t_kev`` started at the crystal centre along +z (for tests): per
+def track_many(t_kev, n, seed, etab, ep, resp, z0=0.0, dir_z=1.0):
+    """``n`` electrons of ``t_kev`` started at (0, 0, z0) along (0, 0, dir_z) (for tests): per
     track (path length m, energy deposited keV, energy escaped keV, photons emitted)."""
     rs = seed_state(seed)
     out = np.empty((n, 4))
@@ -421,8 +421,8 @@ def track_many(t_kev, n, seed, etab, ep, resp):
     for k in range(n):
         info[:] = 0.0
         nd, ns = track_electron(
-            0.0, 0.0, 0.0, 0.0, 0.0, 1.0, t_kev, 0.0, False, etab, ep, resp, dep, 0, st, 0, info,
-            rs,
+            0.0, 0.0, z0, 0.0, 0.0, dir_z, t_kev, 0.0, False, etab, ep, resp, dep, 0, st, 0,
+            info, rs,
         )  # fmt: skip
         out[k, 0] = info[I_TRACK]
         out[k, 1] = dep[D_E, :nd].sum()
