@@ -74,12 +74,17 @@ def test_mean_track_length_is_the_csda_range(energy):
     measured = out[:, 0].mean() + float(table.csda_range_m(10.0))  # + the residual range
     assert measured == pytest.approx(expected, rel=0.05)
     np.testing.assert_allclose(out[:, 1], energy, rtol=1e-9)  # all deposited
-    # with bremsstrahlung on, the mean energy loss is unchanged: photons carry part of it
-    resp_b = _big_crystal_resp(cutoff_kev=10.0, range_rejection_m=0.0)
-    out_b = ek.track_many(energy, 4000, int(energy) + 1, etab, ep, resp_b)
+    # with bremsstrahlung photons, the mean energy loss is unchanged: photons carry part of it,
+    # ESTAR's radiation yield less the part below the 10 keV photon cut
+    resp_b = _big_crystal_resp(cutoff_kev=10.0, range_rejection_m=0.0, bremsstrahlung=True)
+    out_b = ek.track_many(energy, 20000, int(energy) + 1, etab, ep, resp_b)
     assert out_b[:, 0].mean() + float(table.csda_range_m(10.0)) == pytest.approx(
         expected, rel=0.05
     )
+    radiated = energy - out_b[:, 1].mean()  # nothing escapes from the 1 m crystal
+    yield_estar = np.interp(energy * 1e-3, table.energy_mev, table.radiation_yield) * energy
+    low = 0.8 if energy >= 500 else 0.5  # (the share below 10 keV grows at low energy)
+    assert low * yield_estar < radiated < 1.02 * yield_estar, (radiated, yield_estar)
 
 
 def test_backscatter_from_a_thick_crystal_matches_measured_coefficients():

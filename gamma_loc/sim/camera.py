@@ -162,7 +162,10 @@ class TransportOptions:
 
     ``electrons``: condensed-history electron/positron transport (True, the default camera) or
     the point-deposit model (False). ``bremsstrahlung``: emit bremsstrahlung photons above
-    ``brems_cut_kev`` (otherwise that energy is lost continuously along the track).
+    ``brems_cut_kev`` (otherwise that energy is lost continuously along the track). Off by
+    default: with its Kramers spectrum the model loses 6 % of the 1332 keV full-energy events to
+    escaping bremsstrahlung, where Geant4 (issue #19) finds that "a small part" of 5 %; with it
+    off the full-energy fraction and continuum-to-peak ratio match Geant4's (docs/simulation.md).
     ``step_fraction``: step length / residual CSDA range. ``range_rejection_m``: a track whose
     residual range is below this and cannot reach a face or a pixel boundary ends where it is.
     ``cutoff_kev``: a track below this kinetic energy ends where it is (residual CSDA range
@@ -170,7 +173,7 @@ class TransportOptions:
     """
 
     electrons: bool = True
-    bremsstrahlung: bool = True
+    bremsstrahlung: bool = False
     step_fraction: float = 0.2
     range_rejection_m: float = 200e-6
     brems_cut_kev: float = 10.0

@@ -11,7 +11,8 @@ plus the all-event photopeak FWHM. ``--point-deposit`` runs the camera without e
 transport (the old model).
 
 ``--validation``: the electron-transport validation table of docs/simulation.md, both models
-side by side, for a point source 1 m in front of the 2 x 2 cm face at 661.7 and 1332.5 keV:
+side by side (and the camera with bremsstrahlung photons on), for a point source 1 m in front of
+the 2 x 2 cm face at 661.7 and 1332.5 keV:
 interacting and full-energy fractions (per photon entering the crystal), the share of
 interacting photons with an electron escape, the pixel multiplicity of full-energy events
 (1, 2, 3, >= 4 pixels and the mean) and the continuum-to-peak ratio (events from 30 keV to the
@@ -98,10 +99,15 @@ def validation_row(energy_keV: float, n_photons: int, seed: int, transport) -> d
 
 
 def validation_table(n_photons: int = 4_000_000, seed: int = 0) -> dict[str, dict]:
-    """{"662 point": row, "662 electrons": row, "1332 point": ..., "1332 electrons": ...}."""
+    """{"662 point": row, "662 electrons": row, "662 +brems": row, "1332 point": ...}: the
+    point-deposit model, the default camera, and the camera with bremsstrahlung photons."""
     out = {}
     for k, energy in enumerate((CS137_KEV, 1332.492)):
-        for name, transport in (("point", POINT_DEPOSIT), ("electrons", TransportOptions())):
+        for name, transport in (
+            ("point", POINT_DEPOSIT),
+            ("electrons", TransportOptions()),
+            ("+brems", TransportOptions(bremsstrahlung=True)),
+        ):
             out[f"{energy:.0f} {name}"] = validation_row(energy, n_photons, seed + k, transport)
     return out
 
