@@ -49,10 +49,18 @@ def test_two_sources_are_found_with_positions_and_activities(two_sources):
     truth, _data, res = two_sources
     assert res.k == 2, res.criterion_by_k
     # strongest (most expected counts) first: the 150 uCi one is also the nearer to the path
-    for (p, a), est in zip(truth, res.sources, strict=True):
-        assert np.linalg.norm(est.position - p) < 0.10
-        assert est.activity_uci == pytest.approx(a, rel=0.30)
-        assert est.isotope == "Cs-137"
+    (p1, a1), (p2, a2) = truth
+    strong, weak = res.sources
+    assert np.linalg.norm(strong.position - p1) < 0.10
+    assert strong.activity_uci == pytest.approx(a1, rel=0.30)
+    # the 60 uCi one, >= 1.3 m from every dwell, has ~150 of the ~800 cones: its position
+    # sigma is 4-6 cm, so a fixed 10 cm bound (~2 sigma) failed on ~1 seed in 5 with either
+    # camera model (point deposits: 8.8 / 4.3 / 8.6 / 7.1 cm on seeds 21-24). Bound it by its
+    # own Fisher sigma (tighter than the 5 sigma of the covariance test) and a sanity cap.
+    err = np.linalg.norm(weak.position - p2)
+    assert err < min(3 * weak.position_sigma_m + 0.03, 0.25), (err, weak.position_sigma_m)
+    assert abs(weak.activity_uci - a2) < 3 * weak.activity_sigma_uci + 0.15 * a2
+    assert all(est.isotope == "Cs-137" for est in res.sources)
     assert res.background_cps > 0
 
 
@@ -86,7 +94,10 @@ def test_criterion_stops_at_one_source_when_there_is_one():
 
 
 def test_background_only_data_give_no_source():
-    world = World(sources=[], background_cps=20.0)
+    # 2000 cps: ~110 imaged cones in the Cs-137 window over the three dwells. (At 20 cps there
+    # were 0-4, one for this seed, and a point on a single cone always beats a flat background:
+    # that tested the criterion at n = 1, not the background model.)
+    world = World(sources=[], background_cps=2000.0)
     parts, poses, durations = _dwells(world, 8, n=3, duration=30.0)
     data = data_from_dwells(parts, poses, durations, "Cs-137")
     res = fit_sources(data, BOUNDS, FitConfig(), isotope="Cs-137")

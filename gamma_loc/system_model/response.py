@@ -86,7 +86,7 @@ class ResponseModel:
         )
 
 
-CALIBRATION_VERSION = 2  # bump when the calibration procedure changes (invalidates disk caches)
+CALIBRATION_VERSION = 3  # bump when the calibration or the camera physics changes (caches)
 SHIPPED_RESPONSES = Path(__file__).with_name("responses.json")
 
 
