@@ -19,6 +19,7 @@ import pytest
 
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.neighbours import side_neighbour_groups
 from gamma_loc.imaging.peaks import fwhm_deg
 from gamma_loc.imaging.pipeline import image_dwell
 from gamma_loc.imaging.selection import window_for_isotope
@@ -144,11 +145,15 @@ def cs_events():
 
 
 def _correct_fraction(hits, truth, cones):
+    """Cones whose first two interactions are the true first two, counting side-neighbour
+    pixels that the imaging merges into one interaction as one (imaging.neighbours)."""
     starts, _ = event_slices(hits)
-    t = truth[cones.event]
-    first = starts[cones.event] + t["order"][:, 0]
-    second = starts[cones.event] + t["order"][:, 1]
-    return (cones.first_hit == first) & (cones.second_hit == second)
+    order = truth[cones.event]["order"]
+    group = side_neighbour_groups(hits, CONFIG.pixel_pitch_m, CONFIG.neighbour_merge_dz_m)
+    g = np.where(order >= 0, group[starts[cones.event][:, None] + np.maximum(order, 0)], -1)
+    later = (g != g[:, :1]) & (g >= 0)
+    second = np.where(later.any(axis=1), g[np.arange(g.shape[0]), np.argmax(later, axis=1)], -1)
+    return (group[cones.first_hit] == g[:, 0]) & (group[cones.second_hit] == second)
 
 
 def test_sequencing_against_the_true_interaction_order(cs_events):

@@ -55,15 +55,15 @@ def window_counts(hits: np.ndarray, window: EnergyWindow, config: ImagingConfig)
 
 
 def cone_candidates(hits: np.ndarray, window: EnergyWindow, config: ImagingConfig) -> int:
-    """Valid events in the window with 2..max_imaged_hits interactions: at least as many as the
-    cones ``build_cones`` makes of them (it only drops more)."""
+    """Valid events in the window with 2+ hits: at least as many as the cones ``build_cones``
+    makes of them (it only drops more; merging side-neighbour pixels can bring an event with
+    more than max_imaged_hits hits down to an imaged one, so there is no upper limit)."""
     starts, counts = event_slices(hits)
     if starts.size == 0:
         return 0
     ok, _ = valid_events(hits, config)
     e_tot = np.add.reduceat(hits["energy"], starts)
-    multi = (counts >= 2) & (counts <= config.max_imaged_hits)
-    return int(np.count_nonzero(ok & multi & window.contains(e_tot)))
+    return int(np.count_nonzero(ok & (counts >= 2) & window.contains(e_tot)))
 
 
 def _default_threshold() -> float:

@@ -20,17 +20,12 @@ import numpy as np
 from gamma_loc.listmode import event_slices
 
 
-def merge_side_neighbours(
-    hits: np.ndarray, pitch_m: float, max_dz_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Merge, within each event and transitively, the hits in side-neighbouring pixels (one
-    pitch apart along a pixel row, the other lateral offset under half a pitch) whose depths
-    differ by at most ``max_dz_m``: energy summed, position energy-weighted, the rest of the
-    row from the group's first hit. Returns (hits, index into ``hits`` of the largest member of
-    each output hit). Events stay contiguous and in order; without merges ``hits`` itself."""
+def side_neighbour_groups(hits: np.ndarray, pitch_m: float, max_dz_m: float) -> np.ndarray:
+    """For each hit, the index of the first hit of its group: the hits of an event in
+    side-neighbouring pixels (one pitch apart along a pixel row, the other lateral offset under
+    half a pitch) whose depths differ by at most ``max_dz_m``, joined transitively."""
     starts, counts = event_slices(hits)
-    n_hits = hits.size
-    rep = np.arange(n_hits)  # the first hit of each hit's group
+    rep = np.arange(hits.size)
     for m in np.unique(counts[counts > 1]):
         idx = starts[counts == m][:, None] + np.arange(m)[None, :]
         d = [np.abs(hits[c][idx][:, :, None] - hits[c][idx][:, None, :]) for c in "xyz"]
@@ -44,7 +39,18 @@ def merge_side_neighbours(
             a = adj.astype(np.int32)
             adj = np.einsum("nij,njk->nik", a, a) > 0
         rep[idx] = idx[:, :1] + np.argmax(adj, axis=2)
-    identity = np.arange(n_hits)
+    return rep
+
+
+def merge_side_neighbours(
+    hits: np.ndarray, pitch_m: float, max_dz_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Merge each :func:`side_neighbour_groups` group into one hit: energy summed, position
+    energy-weighted, the rest of the row from the group's first hit. Returns (hits, index into
+    ``hits`` of the largest member of each output hit). Events stay contiguous and in order;
+    without merges ``hits`` itself."""
+    rep = side_neighbour_groups(hits, pitch_m, max_dz_m)
+    identity = np.arange(hits.size)
     if np.array_equal(rep, identity):
         return hits, identity
     groups, inverse = np.unique(rep, return_inverse=True)
@@ -53,8 +59,10 @@ def merge_side_neighbours(
     total = np.bincount(inverse, weights=energy, minlength=groups.size)
     out["energy"] = total
     weight = np.where(total > 0, total, 1.0)
-    for c in "xyz":
-        out[c] = np.bincount(inverse, weights=energy * hits[c], minlength=groups.size) / weight
+    with np.errstate(invalid="ignore", over="ignore"):  # garbage rows: already invalid events
+        for c in "xyz":
+            out[c] = np.bincount(inverse, weights=energy * hits[c], minlength=groups.size)
+            out[c] /= weight
     by_group = np.lexsort((-energy, inverse))  # each group's largest member first
     lead = np.r_[True, inverse[by_group][1:] != inverse[by_group][:-1]]
     largest = np.empty(groups.size, dtype=np.int64)

@@ -21,6 +21,7 @@ import numpy as np
 
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.neighbours import side_neighbour_groups
 from gamma_loc.imaging.peaks import fwhm_deg
 from gamma_loc.imaging.pipeline import image_cones, image_dwell
 from gamma_loc.imaging.selection import window_for_isotope
@@ -71,12 +72,17 @@ def histogram_fwhm(values_deg: np.ndarray, lo: float = -60.0, hi: float = 60.0) 
     return float(edges[right] - edges[left])
 
 
-def correct_order(hits, truth, cones) -> np.ndarray:
+def correct_order(hits, truth, cones, config: ImagingConfig | None = None) -> np.ndarray:
+    """Cones whose first two interactions are the true first two; side-neighbour pixels the
+    imaging merges (imaging.neighbours) count as one interaction."""
+    config = config or ImagingConfig()
     starts, _ = event_slices(hits)
-    t = truth[cones.event]
-    return (cones.first_hit == starts[cones.event] + t["order"][:, 0]) & (
-        cones.second_hit == starts[cones.event] + t["order"][:, 1]
-    )
+    order = truth[cones.event]["order"]
+    group = side_neighbour_groups(hits, config.pixel_pitch_m, config.neighbour_merge_dz_m)
+    g = np.where(order >= 0, group[starts[cones.event][:, None] + np.maximum(order, 0)], -1)
+    later = (g != g[:, :1]) & (g >= 0)
+    second = np.where(later.any(axis=1), g[np.arange(g.shape[0]), np.argmax(later, axis=1)], -1)
+    return (group[cones.first_hit] == g[:, 0]) & (group[cones.second_hit] == second)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,8 +15,10 @@ side by side (and the camera with bremsstrahlung photons on), for a point source
 the 2 x 2 cm face at 661.7 and 1332.5 keV:
 interacting and full-energy fractions (per photon entering the crystal), the share of
 interacting photons with an electron escape, the pixel multiplicity of full-energy events
-(1, 2, 3, >= 4 pixels and the mean) and the continuum-to-peak ratio (events from 30 keV to the
-peak window over events in the window, |E - E0| < max(12 keV, 1.8 % E0)).
+(1, 2, 3, >= 4 pixels and the mean; ``merged_*`` the same once the imaging merges side-neighbour
+pixels within 1 mm in depth, gamma_loc.imaging.neighbours) and the continuum-to-peak ratio
+(events from 30 keV to the peak window over events in the window, |E - E0| < max(12 keV,
+1.8 % E0)).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ import json
 
 import numpy as np
 
+from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.neighbours import side_neighbour_groups
 from gamma_loc.listmode import event_energies, event_slices
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.camera import (
@@ -71,6 +75,14 @@ def imaging_rates(
     } | {"_energies": e, "_multiplicity": n}
 
 
+def _merged_multiplicity(hits: np.ndarray, n_events: int) -> np.ndarray:
+    """Interactions per event once the imaging merges side-neighbour pixels (event ids 0..)."""
+    config = ImagingConfig()
+    group = side_neighbour_groups(hits, config.pixel_pitch_m, config.neighbour_merge_dz_m)
+    heads = group == np.arange(hits.size)
+    return np.bincount(hits["event"][heads], minlength=n_events).astype(np.int64)
+
+
 def validation_row(energy_keV: float, n_photons: int, seed: int, transport) -> dict[str, float]:
     """The validation figures of one model at one energy (see the module docstring)."""
     hits, truth, stats = simulate_point_source(
@@ -84,6 +96,8 @@ def validation_row(energy_keV: float, n_photons: int, seed: int, transport) -> d
     peak = np.count_nonzero(np.abs(e - energy_keV) < window)
     continuum = np.count_nonzero((e >= 30.0) & (e < energy_keV - window))
     entered = stats["entered"]
+    merged = _merged_multiplicity(hits, truth.size)[full]
+    merged_shares = np.bincount(np.minimum(merged, 4), minlength=5)[1:] / max(int(full.sum()), 1)
     return {
         "interacting": stats["interacted"] / entered,
         "full_energy": full.sum() / entered,
@@ -93,6 +107,11 @@ def validation_row(energy_keV: float, n_photons: int, seed: int, transport) -> d
         "mult_3": shares[2],
         "mult_4plus": shares[3],
         "mult_mean": float(truth["n_hits"][full].mean()),
+        "merged_mult_1": merged_shares[0],
+        "merged_mult_2": merged_shares[1],
+        "merged_mult_3": merged_shares[2],
+        "merged_mult_4plus": merged_shares[3],
+        "merged_mult_mean": float(merged.mean()) if merged.size else 0.0,
         "continuum_to_peak": continuum / max(peak, 1),
         "full_energy_events": int(full.sum()),
     }
