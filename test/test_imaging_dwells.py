@@ -109,7 +109,9 @@ def test_the_dwells_image_the_source_in_the_camera_frame(stream):
         truth = cam[:3, :3].T @ (SOURCE - cam[:3, 3])
         truth /= np.linalg.norm(truth)
         err = np.degrees(np.arccos(np.clip(res.peaks[0].direction @ truth, -1, 1)))
-        assert err < 8.0, (d.dwell_id, d.reason, res.cones, err)
+        # a dwell cut short by the move (26-30 s at A) has ~10 cones: only a rough direction
+        bound = 8.0 if res.cones >= 100 else 25.0
+        assert err < bound, (d.dwell_id, d.reason, res.cones, err)
         assert di.imaged_events == res.cones and di.counts >= res.cones
         assert di.image.sum() == pytest.approx(res.cones, rel=1e-3)
     assert core.counters.images == len(dwells)
