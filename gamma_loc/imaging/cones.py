@@ -38,6 +38,7 @@ from gamma_loc.imaging.kinematics import (
     sigma_theta_energy,
     sigma_theta_position,
 )
+from gamma_loc.imaging.neighbours import merge_side_neighbours
 from gamma_loc.imaging.selection import REASON_NAMES, EnergyWindow, valid_events
 from gamma_loc.listmode import event_slices
 
@@ -240,14 +241,23 @@ def build_cones(
 ) -> tuple[ConeSet, Selection]:
     """Validate, select (energy window, m >= 2), sequence and build cones for a batch of hits.
 
-    ``window`` None images every valid event. Counts go into ``selection`` (new if None).
+    Side-neighbour pixels close in depth are first merged into one interaction
+    (:mod:`gamma_loc.imaging.neighbours`); ``first_hit`` / ``second_hit`` index the caller's
+    hits (a merged interaction's largest member). ``window`` None images every valid event.
+    Counts go into ``selection`` (new if None).
     """
     sel = selection if selection is not None else Selection()
     starts, counts = event_slices(hits)
     sel.events += int(starts.size)
     if starts.size == 0:
         return ConeSet.empty(), sel
-    ok, reason = valid_events(hits, config)
+    ok, reason = valid_events(hits, config)  # on the raw hits; merging keeps the events
+    original = None  # index into the caller's hits of each (merged) hit
+    if config.neighbour_merge_dz_m > 0:
+        hits, original = merge_side_neighbours(
+            hits, config.pixel_pitch_m, config.neighbour_merge_dz_m
+        )
+        starts, counts = event_slices(hits)
     for code, name in REASON_NAMES.items():
         sel.drop(name, int(np.count_nonzero(reason == code)))
     e_tot = np.add.reduceat(hits["energy"], starts)
@@ -286,8 +296,8 @@ def build_cones(
                 time=hits["t"][starts[ev]][keep],
                 event=ev[keep],
                 hits=np.full(int(keep.sum()), m, dtype=np.int64),
-                first_hit=ordered[keep, 0],
-                second_hit=ordered[keep, 1],
+                first_hit=(ordered if original is None else original[ordered])[keep, 0],
+                second_hit=(ordered if original is None else original[ordered])[keep, 1],
             )
         )
     cones = ConeSet.concatenate(parts)

@@ -28,6 +28,8 @@ class ImagingConfig:
     pixel_pitch_m: float = 1.72e-3
     depth_sigma_m: float = 0.21e-3
     min_lever_arm_m: float = 1.0e-3
+    # side-neighbour pixels this close in depth are one interaction (imaging/neighbours.py; 0: off)
+    neighbour_merge_dz_m: float = 1.0e-3
     # cone width: floor (Doppler broadening etc.) and cut
     doppler_sigma_deg: float = 0.8
     max_sigma_deg: float = 30.0
@@ -89,6 +91,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "pixel_pitch_m": (1e-5, 0.01),
     "depth_sigma_m": (0.0, 0.01),
     "min_lever_arm_m": (0.0, 0.02),
+    "neighbour_merge_dz_m": (0.0, 0.02),
     "doppler_sigma_deg": (0.0, 10.0),
     "max_sigma_deg": (1.0, 90.0),
     "kernel_cutoff_sigma": (1.0, 5.0),
