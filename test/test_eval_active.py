@@ -53,6 +53,9 @@ def test_full_physics_missions_localize_the_source():
         # fixed 4 m steps (the planner may halve a step that has no feasible heading)
         steps = np.linalg.norm(np.diff(traj, axis=0), axis=1)
         assert np.all(steps <= 4.0 + 1e-6) and np.median(steps) == pytest.approx(4.0, rel=1e-3)
+        # the paper's convention: (waypoints - 1) x step / 2
+        assert r["paper_distance_m"] == pytest.approx((len(traj) - 1) * 2.0)
+        assert r["start_distance_m"] == pytest.approx(np.linalg.norm(traj[0] - SOURCE), abs=2e-3)
     summary = active.summarize(records, ["4"])["modes"]["4"]
     for key in ("trials", "success_rate", "waypoints_mean", "waypoints_std", "error_cm_mean",
                 "error_cm_std", "dwell_min_mean", "dwell_min_std", "distance_m_mean",
@@ -62,16 +65,32 @@ def test_full_physics_missions_localize_the_source():
     assert summary["waypoints_mean"] == pytest.approx(np.mean([r["waypoints"] for r in records]))
     table = active.markdown_table({"modes": {"4": summary}})
     assert "| Rate of success | 100% / 90% |" in table
-    assert table.count("\n") == 7
+    assert table.count("\n") == 9
+    paper_row = next(line for line in table.splitlines() if "paper's convention" in line)
+    mean, std = summary["paper_distance_m_mean"], summary["paper_distance_m_std"]
+    assert paper_row.endswith(f"{mean:.2f} ({std:.2f}) / 18.58 (3.42) |")
+
+
+def test_paper_distance_convention_reproduces_the_papers_fixed_columns():
+    # The evidence for the convention: the paper's printed distances from its waypoints.
+    for mode in ("1", "2", "4"):
+        p = active.PAPER_TABLE2[mode]
+        got = active.paper_distance(mode, p["waypoints"][0], [])
+        assert got == pytest.approx(p["distance_m"][0], abs=0.006)
+    assert active.paper_distance("adaptive", 3, [2.0, 1.0, 5.0]) == pytest.approx(1.5)
 
 
 def test_a_trial_is_reproducible_and_independent_of_the_pool():
     s = active.ActiveSettings(time_limit_s=1.0)  # one dwell each: cheap
     tasks = [active.TrialTask(s, m, i) for i in range(2) for m in ("2", "adaptive")]
     serial, _ = run_tasks(active.run_trial, tasks, jobs=1, progress=False)
-    pooled, t = run_tasks(active.run_trial, tasks, jobs=2, progress=False)
+    seen: dict[int, dict] = {}
+    pooled, t = run_tasks(
+        active.run_trial, tasks, jobs=2, progress=False, on_result=seen.__setitem__
+    )
     assert t.jobs == 2
     assert [_strip(r) for r in serial] == [_strip(r) for r in pooled]
+    assert sorted(seen) == [0, 1, 2, 3] and [seen[i] for i in range(4)] == pooled
     # same start for both modes of a trial, different photons
     assert serial[0]["start"] == serial[1]["start"] != serial[2]["start"]
     assert serial[0]["cones"] != serial[1]["cones"] or serial[0]["dwell_s"] != serial[1]["dwell_s"]

@@ -4,7 +4,8 @@ The oracle below works voxel by voxel in float64 with plain Python: voxel centre
 the direction from the camera rotated into the camera frame, the image value from the shared
 SkyGrid contract (bilinear), eq. 2 with the image maximum, then lines 2-12 of Algorithm 1 with
 T_t the cumulative dwell time, in both readings of its weights: "listing" (the printed index
-bounds: sums over k = 1..t-1 and T_t - T_1) and "moving_average" (sums over k = 1..t, T_t - T_0).
+bounds: sums over k = 1..t-1 and T_t - T_1), "moving_average" (sums over k = 1..t, T_t - T_0)
+and "counts" (the absence term weighted by counts like the presence term).
 Nothing here calls the mapping code's internals.
 """
 
@@ -96,6 +97,8 @@ def _paper_map(dwells: list[tuple[np.ndarray, np.ndarray, int, float]], reading:
                 total_counts = sum(counts_hist) + counts
                 alpha_t = (T[-1] - T[-2]) / (T[-1] - T[0])
             alpha_c = min(1.0, counts / total_counts) if total_counts else 1.0  # line 4
+            if reading == "counts":  # absence weighted by counts, as presence
+                alpha_t = counts / total_counts if counts else 0.0
             for key, pj in p.items():  # lines 6-12
                 a = alpha_c if pj >= THRESHOLD else alpha_t
                 m[key] = m[key] + a * (pj - m[key])
@@ -117,10 +120,12 @@ def _as_array(m: dict) -> np.ndarray:
 WEIGHTS = {
     "listing": [(0.75, 1.0), (0.0, 0.4), (0.2, 60 / 135)],
     "moving_average": [(300 / 700, 45 / 105), (0.0, 30 / 135), (140 / 840, 60 / 195)],
+    "counts": [(300 / 700, 300 / 700), (0.0, 0.0), (140 / 840, 140 / 840)],
 }
+READINGS = ["listing", "moving_average", "counts"]
 
 
-@pytest.mark.parametrize("reading", ["listing", "moving_average"])
+@pytest.mark.parametrize("reading", READINGS)
 def test_three_dwells_first_normal_and_no_counts_follow_the_paper(reading):
     poses = _poses()[:3]
     counts = [400, 300, 0]
@@ -153,7 +158,7 @@ def test_three_dwells_first_normal_and_no_counts_follow_the_paper(reading):
     assert grid.dwells == 3 and grid.total_counts == 700 and grid.total_time == 135.0
 
 
-@pytest.mark.parametrize("reading", ["listing", "moving_average"])
+@pytest.mark.parametrize("reading", READINGS)
 def test_fourth_dwell_after_no_counts_uses_all_prior_counts_and_time(reading):
     poses = _poses()
     counts = [400, 300, 0, 140]
@@ -173,7 +178,7 @@ def test_fourth_dwell_after_no_counts_uses_all_prior_counts_and_time(reading):
     np.testing.assert_allclose(grid.prob, _as_array(expected[3]), atol=2e-5, rtol=0)
 
 
-@pytest.mark.parametrize("reading", ["listing", "moving_average"])
+@pytest.mark.parametrize("reading", READINGS)
 def test_first_dwell_without_counts_then_counts_initialise_positive_voxels(reading):
     poses = _poses()[:2]
     images = _pick_images(poses, [0, 50])
@@ -181,9 +186,10 @@ def test_first_dwell_without_counts_then_counts_initialise_positive_voxels(readi
     grid.update(DwellImage(0, "x", 0.0, 60.0, poses[0], 0, 0, images[0]))
     assert not grid.prob.any()  # p^(1) = 0: the map starts empty
     rep = grid.update(DwellImage(1, "x", 70.0, 130.0, poses[1], 50, 50, images[1]))
-    # listing: 50 / 0 -> clipped to 1, and 60 / 60; moving average: 50 / 50 and 60 / 120.
+    # listing: 50 / 0 -> clipped to 1, and 60 / 60; moving average: 50 / 50 and 60 / 120;
+    # counts: 50 / 50 twice.
     assert rep.alpha_c == 1.0
-    assert rep.alpha_t == (1.0 if reading == "listing" else 0.5)
+    assert rep.alpha_t == (0.5 if reading == "moving_average" else 1.0)
     p = _as_array(_paper_p(images[1], poses[1], 50))
     want = np.where(p >= THRESHOLD, p, rep.alpha_t * p)
     np.testing.assert_allclose(grid.prob, want, atol=2e-5)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamma_loc.planning.environment import Environment
+from gamma_loc.planning.environment import Environment, segment_distance_sq
 from gamma_loc.planning.fisher import accumulated_fims, fim_bearing, fim_range, objective
 from gamma_loc.planning.metrics import approach_metrics, oracle_trajectory
 from gamma_loc.planning.mission import MissionConfig
@@ -140,3 +140,52 @@ def test_a_robot_inside_the_standoff_sphere_may_still_move_away():
         best = search_heading(prob, step)
         assert best is not None, step
         assert np.linalg.norm(best.goal - SOURCE) >= 0.9 - 1e-9
+
+
+def test_segment_distance_matches_dense_sampling():
+    rng = np.random.default_rng(3)
+    start = rng.uniform(0, 5, 3)
+    ends = rng.uniform(0, 5, (50, 3))
+    ends[0] = start  # a zero-length segment
+    point = rng.uniform(0, 5, 3)
+    t = np.linspace(0.0, 1.0, 20001)
+    for end, got in zip(ends, segment_distance_sq(start, ends, point), strict=True):
+        path = start + t[:, None] * (end - start)
+        want = np.min(np.sum((path - point) ** 2, axis=1))
+        assert got == pytest.approx(want, abs=1e-6)
+
+
+def test_a_path_that_hops_across_the_standoff_sphere_is_infeasible():
+    # A 5 m step straight through the source lands 2.5 m beyond it, outside the 2 m sphere:
+    # the waypoint alone is fine, the path passes through the source.
+    pos = SOURCE + np.array([2.5, 0.0, 0.0])
+    prob = _problem(pos, [pos], standoff=2.0)
+    across = pos + np.array([-5.0, 0.0, 0.0])
+    beside = pos + np.array([0.0, 5.0, 0.0])
+    j = score(prob, np.array([across, beside]))
+    assert not np.isfinite(j[0])
+    assert np.isfinite(j[1])
+
+
+@pytest.mark.parametrize("step", [2.0, 4.0, 6.0])
+def test_no_fixed_step_path_enters_the_standoff_sphere(step):
+    # Robots just outside a 2 m stand-off with one or two past dwells: the FIM pulls them round
+    # and across the source; every chosen path must keep its whole length outside the sphere.
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        u = rng.normal(size=3)
+        pos = SOURCE + rng.uniform(2.05, 3.0) * u / np.linalg.norm(u)
+        past = [pos, pos + rng.normal(scale=1.0, size=3)]
+        best = search_heading(_problem(pos, past, standoff=2.0), step)
+        assert best is not None
+        closest = np.sqrt(segment_distance_sq(pos, best.goal[None, :], SOURCE)[0])
+        assert closest >= 2.0 - 1e-6, (pos, best.goal, closest)
+
+
+def test_a_robot_inside_the_standoff_sphere_takes_no_path_that_gets_closer():
+    pos = SOURCE + np.array([0.9, 0.0, 0.0])
+    for step in (0.6, 2.0, 4.0):
+        best = search_heading(_problem(pos, [pos], standoff=1.5), step)
+        assert best is not None, step
+        closest = np.sqrt(segment_distance_sq(pos, best.goal[None, :], SOURCE)[0])
+        assert closest >= 0.9 - 1e-6, (step, closest)

@@ -18,6 +18,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from gamma_loc.cli.errors import CliError, InputError
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
 
 HELP = "Table II (active) / Table I (passive) campaigns"
 
@@ -47,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                        help="worker processes (default: 2 or the CPU count)")  # fmt: skip
         q.add_argument("--seed", type=int, default=0, help="campaign seed (0)")
+        q.add_argument("--alpha-mode", choices=ALPHA_MODES, default=DEFAULT_ALPHA_MODE,
+                       help="Algorithm 1 weights (docs/mapping.md)")  # fmt: skip
         q.add_argument("--out", default="out/eval", help="output directory (out/eval)")
         q.add_argument("--json", action="store_true", help="print the summary JSON on stdout")
         q.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -119,6 +122,7 @@ def run_active(args: argparse.Namespace, out: Path) -> dict:
         time_limit_s=args.time_limit,
         q0=q0,
         standoff_m=args.standoff,
+        alpha_mode=args.alpha_mode,
     )
     # Interleave modes so that a partial run (Ctrl-C) has every mode in it.
     tasks = [active.TrialTask(settings, m, i) for i in range(args.trials) for m in modes]
@@ -175,7 +179,7 @@ def run_passive(args: argparse.Namespace, out: Path) -> dict:
             tests.append(load_passive_test(find_scenario(name)))
         except ScenarioError as err:
             raise CliError(str(err)) from None
-    settings = passive.PassiveSettings(seed=args.seed)
+    settings = passive.PassiveSettings(seed=args.seed, alpha_mode=args.alpha_mode)
     print("Table I: calibrating the baseline's count models on the camera ...", file=sys.stderr)
     models = passive.calibrate_models(tests, settings.imaging)
     tasks = []

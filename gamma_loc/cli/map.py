@@ -50,7 +50,7 @@ def _in_range(lo: float, hi: float):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
+    from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
 
     parser.add_argument("bag", help="rosbag2 directory or .mcap file")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -84,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="shorter stops are not dwells (5 s)")  # fmt: skip
     parser.add_argument("--max-dwell", type=_in_range(1.0, 86400.0), default=600.0,
                         help="longer stops are split into dwells this long (600 s)")  # fmt: skip
-    parser.add_argument("--alpha-mode", choices=ALPHA_MODES, default="moving_average")
+    parser.add_argument("--alpha-mode", choices=ALPHA_MODES, default=DEFAULT_ALPHA_MODE)
     parser.add_argument("--occupancy-threshold", type=_in_range(0.001, 1.0), default=0.5)
     parser.add_argument("--source-threshold", type=_in_range(0.001, 1.0), default=0.5)
     parser.add_argument("--source-relative", type=_in_range(0.0, 1.0), default=0.7)

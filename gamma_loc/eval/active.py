@@ -7,6 +7,13 @@ waypoint, the robot drives there; until the map's estimate has a spread below ``
 or the mission time (dwells and travel) reaches ``time_limit_s``. Success = the mission stopped
 because it converged. Error = distance from the final estimate to the true source.
 
+Distance travelled, two conventions (docs/results.md has the evidence): ``distance_m`` is the
+path length the robot drove; ``paper_distance_m`` is the paper's printed figure, which equals
+(waypoints - 1) x step / 2 in all three fixed-step columns of its Table II (8.16, 10.65, 18.58 m
+from 17.32, 11.65, 10.29 waypoints), i.e. half the sum of the nominal steps; for the adaptive
+step the same is half the sum of the steps chosen. ``start_distance_m`` (the start's distance
+from the source) is beside them: the paper's adaptive 6.87 m is close to its mean.
+
 Seeding: trial ``i`` draws its start from ``SeedSequence([seed, i])``, the same for every step
 mode (paired comparison), and its camera from ``SeedSequence([seed, i, mode])``.
 """
@@ -23,6 +30,7 @@ from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.sensor import ActiveSensor, DwellPolicy, ExtractionSettings, MappingSensor
 from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.factory import PlannerSettings, make_mission
 from gamma_loc.planning.loop import run_mission
@@ -97,6 +105,11 @@ class ActiveSettings:
     # "known" Q0), or a number.
     q0: float | str = "counts"
     keep_trajectory: bool = True
+    alpha_mode: str = DEFAULT_ALPHA_MODE  # Algorithm 1 weights (docs/mapping.md)
+
+    def __post_init__(self) -> None:
+        if self.alpha_mode not in ALPHA_MODES:
+            raise ValueError(f"alpha_mode must be one of {ALPHA_MODES}, got {self.alpha_mode!r}")
 
     def with_(self, **changes) -> ActiveSettings:
         return replace(self, **changes)
@@ -160,6 +173,15 @@ def mission_config(settings: ActiveSettings, scenario: Scenario, mode: str) -> M
     )
 
 
+def paper_distance(mode: str, waypoints: float, steps: list[float]) -> float:
+    """The paper's Table II distance: (waypoints - 1) x step / 2, i.e. half the sum of the nominal
+    steps of the legs flown (for the adaptive step: of the steps it chose, ``steps``)."""
+    legs = max(0.0, waypoints - 1)
+    if mode != "adaptive":
+        return legs * float(mode) / 2.0
+    return float(sum(steps[: int(legs)])) / 2.0
+
+
 def run_trial(task: TrialTask) -> dict:
     """One mission; a JSON-ready record of what happened."""
     t_wall = time.perf_counter()
@@ -171,7 +193,14 @@ def run_trial(task: TrialTask) -> dict:
     start = random_start(s, scenario, task.trial)
     rng = np.random.default_rng(seed_sequence(s.seed, task.trial, _mode_key(task.mode)))
     mapping = MappingSensor(
-        scenario.world(), scenario.bounds, [isotope], rng, s.voxel_m, s.imaging, s.extraction
+        scenario.world(),
+        scenario.bounds,
+        [isotope],
+        rng,
+        s.voxel_m,
+        s.imaging,
+        s.extraction,
+        s.alpha_mode,
     )
     sensor = ActiveSensor(mapping, isotope, s.dwell)
     config = mission_config(s, scenario, task.mode)
@@ -193,6 +222,12 @@ def run_trial(task: TrialTask) -> dict:
         "error_cm": float(err * 100.0) if math.isfinite(err) else None,
         "dwell_min": float(state["dwell_s"]) / 60.0,
         "distance_m": float(state["distance_m"]),
+        "paper_distance_m": paper_distance(
+            task.mode,
+            int(state["waypoints"]),
+            [d.step.step_m for d in result.decisions if d.step is not None],
+        ),
+        "start_distance_m": float(np.linalg.norm(start - source.position)),
         "elapsed_min": float(state["elapsed_s"]) / 60.0,
         "spread_m": float(state["spread_m"]) if math.isfinite(state["spread_m"]) else None,
         "wall_s": time.perf_counter() - t_wall,
@@ -214,7 +249,14 @@ def run_trial(task: TrialTask) -> dict:
 
 # --- summary ---------------------------------------------------------------------------------
 
-METRICS = ("waypoints", "error_cm", "dwell_min", "distance_m")
+METRICS = (
+    "waypoints",
+    "error_cm",
+    "dwell_min",
+    "distance_m",
+    "paper_distance_m",
+    "start_distance_m",
+)
 
 
 def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
@@ -231,10 +273,10 @@ def summarize_mode(records: list[dict]) -> dict:
     out: dict = {"trials": len(records), "successes": len(ok)}
     out["success_rate"] = len(ok) / len(records) if records else None
     for m in METRICS:
-        out[f"{m}_mean"], out[f"{m}_std"] = _mean_std([r[m] for r in ok])
+        out[f"{m}_mean"], out[f"{m}_std"] = _mean_std([r.get(m) for r in ok])
     out["all_trials"] = {}
     for m in METRICS:
-        mean, std = _mean_std([r[m] for r in records])
+        mean, std = _mean_std([r.get(m) for r in records])
         out["all_trials"][f"{m}_mean"], out["all_trials"][f"{m}_std"] = mean, std
     reasons: dict[str, int] = {}
     for r in records:
@@ -274,8 +316,10 @@ def markdown_table(summary: dict, paper: bool = True) -> str:
             ours = "-" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f}%"
             theirs = f"{100 * p['success_rate']:.0f}%" if p else None
         else:
-            ours = _fmt(s[f"{key}_mean"], s[f"{key}_std"])
-            theirs = f"{p[key][0]:.2f} ({p[key][1]:.2f})" if p else None
+            ours = _fmt(s.get(f"{key}_mean"), s.get(f"{key}_std"))
+            # The paper prints one distance; it is compared with both of ours.
+            pk = "distance_m" if key == "paper_distance_m" else key
+            theirs = f"{p[pk][0]:.2f} ({p[pk][1]:.2f})" if p and pk in p else None
         return ours if theirs is None else f"{ours} / {theirs}"
 
     rows = [
@@ -283,7 +327,9 @@ def markdown_table(summary: dict, paper: bool = True) -> str:
         ("# Waypoints µ (σ)", "waypoints"),
         ("Localization error, cm µ (σ)", "error_cm"),
         ("Total dwell time, min µ (σ)", "dwell_min"),
-        ("Distance traveled, m µ (σ)", "distance_m"),
+        ("Distance traveled (path length), m µ (σ)", "distance_m"),
+        ("Distance, paper's convention (waypoints - 1) x step / 2, m µ (σ)", "paper_distance_m"),
+        ("Start distance from the source, m µ (σ)", "start_distance_m"),
     ]
     for label, key in rows:
         lines.append(f"| {label} | " + " | ".join(cell(m, key) for m in modes) + " |")

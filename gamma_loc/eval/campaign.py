@@ -68,11 +68,14 @@ def run_tasks(
     warmup: Callable[[], None] | None = None,
     desc: str = "trials",
     progress: bool = True,
+    on_result: Callable[[int, Any], None] | None = None,
 ) -> tuple[list[Any], CampaignTiming]:
     """``[fn(t) for t in tasks]`` (in task order) on ``jobs`` processes, with a progress bar.
 
     ``fn`` and ``warmup`` must be picklable (module-level functions). A task that raises stops
-    the campaign with that error (a trial failure is a bug, not an outcome).
+    the campaign with that error (a trial failure is a bug, not an outcome). ``on_result(i, r)``
+    is called (in this process) as each task finishes, in completion order: a long campaign on a
+    loaded machine can save its records as they come.
     """
     task_list = list(tasks)
     jobs = max(1, int(jobs))
@@ -86,6 +89,8 @@ def run_tasks(
             warmup()
         for i, task in enumerate(task_list):
             results[i] = fn(task)
+            if on_result is not None:
+                on_result(i, results[i])
             bar.update(1)
     else:
         ctx = mp.get_context("spawn")  # no forked numba/threads state
@@ -95,7 +100,10 @@ def run_tasks(
             futures = {pool.submit(fn, task): i for i, task in enumerate(task_list)}
             try:
                 for fut in cf.as_completed(futures):
-                    results[futures[fut]] = fut.result()
+                    i = futures[fut]
+                    results[i] = fut.result()
+                    if on_result is not None:
+                        on_result(i, results[i])
                     bar.update(1)
             except BaseException:
                 for fut in futures:

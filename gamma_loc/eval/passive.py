@@ -30,6 +30,7 @@ from gamma_loc.eval.sensor import ExtractionSettings, MappingSensor, window_coun
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.pipeline import resolve_window
+from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
 
 DEFAULT_TESTS = ("table1_1sm", "table1_2sm", "table1_3sm", "table1_4lg")
 
@@ -68,6 +69,7 @@ class PassiveSettings:
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     extraction: ExtractionSettings = TABLE1_EXTRACTION
     baseline: FilterConfig = field(default_factory=FilterConfig)  # 1000 particles, 5 m
+    alpha_mode: str = DEFAULT_ALPHA_MODE  # Algorithm 1 weights (docs/mapping.md)
 
 
 @dataclass(frozen=True)
@@ -114,7 +116,14 @@ def run_passive_trial(task: PassiveTask) -> dict:
     cam_rng = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 0))
     pf_rng = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 1))
     sensor = MappingSensor(
-        test.world, test.bounds, test.isotopes, cam_rng, s.voxel_m, s.imaging, s.extraction
+        test.world,
+        test.bounds,
+        test.isotopes,
+        cam_rng,
+        s.voxel_m,
+        s.imaging,
+        s.extraction,
+        s.alpha_mode,
     )
     filters = {}
     for iso in test.isotopes:

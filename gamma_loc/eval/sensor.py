@@ -35,6 +35,7 @@ from gamma_loc.imaging.pipeline import ImagingResult, image_cones, resolve_windo
 from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import concat, event_slices
+from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.occupancy.sources import extract_sources
@@ -154,13 +155,14 @@ class MappingSensor:
     voxel_m: float = 0.10
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     extraction: ExtractionSettings = field(default_factory=ExtractionSettings)
+    alpha_mode: str = DEFAULT_ALPHA_MODE  # Algorithm 1 weights (docs/mapping.md)
 
     def __post_init__(self) -> None:
         self.imaging = self.imaging.validate()
         self.grid = SkyGrid.from_resolution(self.imaging.resolution_deg)
         self.windows = {iso: resolve_window(iso, self.imaging) for iso in self.isotopes}
         self.camera = CameraSimulator(self.world, self.rng)
-        self.map = RadiationMap(self.bounds, self.voxel_m)
+        self.map = RadiationMap(self.bounds, self.voxel_m, alpha_mode=self.alpha_mode)
         self.dwells = 0
 
     def record(self, pose: np.ndarray, duration: float, start: float) -> np.ndarray:

@@ -23,7 +23,7 @@ from visualization_msgs.msg import MarkerArray
 
 from gamma_loc.geometry.boxes import bounds_error
 from gamma_loc.mapping.factory import MODES, make_mapper
-from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.protocol import SourceSelection
 from gamma_loc.mapping.runner import MapperRunner
 from gamma_loc.nodes.common import (
@@ -58,8 +58,8 @@ PARAMETERS = [
     _ro("voxel_size", 0.10, "voxel edge, m", (0.01, 2.0)),
     _ro("occupancy_threshold", 0.5,
         "Algorithm 1: p >= this is a positive (counts-weighted) measurement", (0.001, 1.0)),
-    _ro("alpha_mode", "moving_average",
-        "Algorithm 1 weights: 'moving_average' (running mean) or 'listing' (printed bounds)",
+    _ro("alpha_mode", DEFAULT_ALPHA_MODE,
+        "Algorithm 1 weights: 'moving_average', 'listing' (printed bounds) or 'counts'",
         choices=ALPHA_MODES),
     ParamSpec("source_threshold", 0.5,
               "sources: components of m_p >= this (where most dwells agree)", (0.001, 1.0)),

@@ -95,6 +95,19 @@ class Environment:
         return float(max(0.0, np.min(np.minimum(t_hi, t_lo))))
 
 
+def segment_distance_sq(start: np.ndarray, ends: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Squared distance from ``point`` to each straight segment start -> end (N, 3): the closest
+    approach of the whole path, not only of its end (a 4 m step can hop across a 2 m circle)."""
+    p0 = np.asarray(start, dtype=float)
+    d = np.asarray(ends, dtype=float).reshape(-1, 3) - p0
+    w = np.asarray(point, dtype=float) - p0
+    length2 = np.einsum("ni,ni->n", d, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(length2 > 0, np.clip((d @ w) / length2, 0.0, 1.0), 0.0)
+    gap = t[:, None] * d - w  # closest point of each segment minus ``point``
+    return np.einsum("ni,ni->n", gap, gap)
+
+
 def _segment_hits_box(p0: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Slab test for segments p0 + t d, t in [0, 1], against one box; d has shape (N, 3)."""
     with np.errstate(divide="ignore", invalid="ignore"):

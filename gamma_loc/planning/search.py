@@ -4,8 +4,9 @@ Candidates are ``p + d (cos phi cos psi, cos phi sin psi, sin phi)`` (eq. 7). A 
 (psi, phi) finds the basin, then a shrinking local grid around the best few cells refines it. The
 objective adds each candidate's FIM to the information accumulated at past dwells (DESIGN.md s.7):
 ``J = ln tr(A_R + FIM_R(c)) - ln tr((A_B + FIM_B(c))^-1)``. Infeasible candidates (outside the
-bounds, inside the stand-off sphere around the estimate, or whose straight path crosses an
-obstacle) score -inf. Everything is vectorised over candidates.
+bounds, whose straight path enters the stand-off sphere around the estimate (a robot already
+inside it: whose path gets closer), or whose straight path crosses an obstacle) score -inf.
+Everything is vectorised over candidates.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gamma_loc.planning.environment import Environment
+from gamma_loc.planning.environment import Environment, segment_distance_sq
 from gamma_loc.planning.fisher import bearing_gradients, sym_entries
 
 _HALF_PI = np.pi / 2
@@ -91,11 +92,15 @@ def score(problem: SearchProblem, candidates: np.ndarray) -> np.ndarray:
     adj = m00 + (a * cc - e * e) + (a * b - d * d)
 
     ok = problem.environment.inside(c, planar=problem.planar)
-    # The stand-off sphere is never entered; a robot already inside it (the estimate moved
-    # towards it, e.g. a one-dwell map's ray fragment 1 m away) may go anywhere that gets no
+    # The stand-off sphere is never entered, by the waypoint nor by the straight path to it (a
+    # 4 m step must not hop across a 2 m circle). A robot already inside it (the estimate moved
+    # towards it, e.g. a one-dwell map's ray fragment 1 m away) may take any path that gets no
     # closer, so that it can leave instead of finding no feasible waypoint at any step.
     here = problem.position - problem.source
-    ok &= norm2 >= min(problem.standoff_m**2, float(here @ here))
+    floor = min(problem.standoff_m**2, float(here @ here))
+    ok &= norm2 >= floor
+    if ok.any():
+        ok[ok] = segment_distance_sq(problem.position, c[ok], problem.source) >= floor * (1 - 1e-9)
     ok &= det > 0
     if problem.environment.obstacles and ok.any():
         ok[ok] = problem.environment.path_clear(problem.position, c[ok])

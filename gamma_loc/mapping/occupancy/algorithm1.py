@@ -14,6 +14,11 @@ T_t - T_{t-1} = d_t, this dwell's duration. Two readings of the weights (``mode`
     sum_{k=1}^{t-1} c_k, alpha_c = c_t / total counts, alpha_t = (T_t - T_{t-1}) / (T_t - T_1).
     Both sums skip one dwell, so alpha = 1 at t = 2 (the second dwell overwrites the first) and
     alpha_c > 1 whenever a dwell has more counts than all earlier ones together.
+``"counts"``: the moving average with the absence term weighted by counts as well as the
+    presence term, alpha_c = alpha_t = c_t / sum_{k<=t} c_k: the map is the counts-weighted mean
+    of the dwells' p. With the dwell-until-N-cones policy the near dwells are short but carry as
+    many photons as the far ones, so they erase the far dwells' wide blob at the same rate as
+    they add their own peak (under ``moving_average`` a 10 s near dwell moves m by 10/T_t only).
 
 Decisions the paper leaves open (DESIGN.md section 7; docs/mapping.md has the measured effect):
 
@@ -29,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ALPHA_MODES = ("moving_average", "listing")
+ALPHA_MODES = ("moving_average", "listing", "counts")
+DEFAULT_ALPHA_MODE = "moving_average"  # docs/mapping.md: chosen on paired runs
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,7 @@ def algorithm1_weights(
     prior_counts: int,
     prior_time: float,
     first_duration: float,
-    mode: str = "moving_average",
+    mode: str = DEFAULT_ALPHA_MODE,
 ) -> Weights:
     """alpha_c, alpha_t of Algorithm 1 for a dwell t >= 2.
 
@@ -69,6 +75,9 @@ def algorithm1_weights(
             alpha_c=_share(float(counts), float(prior_counts)),
             alpha_t=_share(duration, prior_time + duration - first_duration),
         )
+    if mode == "counts":
+        share = _share(float(counts), float(prior_counts + counts))
+        return Weights(alpha_c=share, alpha_t=share)
     raise ValueError(f"alpha_mode must be one of {ALPHA_MODES}, got {mode!r}")
 
 

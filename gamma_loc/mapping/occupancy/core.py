@@ -24,6 +24,7 @@ import numpy as np
 from gamma_loc.atomic_write import temporaries_of
 from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
+from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.occupancy.persistence import load_snapshot, save_snapshot
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.protocol import (
@@ -42,7 +43,7 @@ class OccupancySettings:
     bounds: tuple[float, ...] = (0.0, 0.0, 0.0, 15.0, 15.0, 15.0)  # xmin ymin zmin xmax ...
     voxel: float = 0.10
     occupancy_threshold: float = 0.5
-    alpha_mode: str = "moving_average"
+    alpha_mode: str = DEFAULT_ALPHA_MODE
     sources: SourceSelection = field(default_factory=SourceSelection)
 
     @classmethod

@@ -8,7 +8,12 @@ import numpy as np
 
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.occupancy import kernels
-from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, algorithm1_weights, occupancy_image
+from gamma_loc.mapping.occupancy.algorithm1 import (
+    ALPHA_MODES,
+    DEFAULT_ALPHA_MODE,
+    algorithm1_weights,
+    occupancy_image,
+)
 
 MAX_VOXELS = 200_000_000  # 800 MB of float32: beyond this a configuration is surely a mistake
 
@@ -67,7 +72,7 @@ class VoxelGrid:
     bounds: np.ndarray
     voxel: float = 0.10
     occupancy_threshold: float = 0.5
-    alpha_mode: str = "moving_average"
+    alpha_mode: str = DEFAULT_ALPHA_MODE
     isotope: str = ""
     prob: np.ndarray = field(init=False, repr=False)
     dwells: int = field(init=False, default=0)

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from gamma_loc.imaging.dwell import DwellImage
-from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.occupancy.grid import UpdateReport, VoxelGrid, grid_geometry
 from gamma_loc.mapping.occupancy.sources import SourceEstimate, extract_sources
 from gamma_loc.mapping.protocol import strongest
@@ -21,7 +21,7 @@ class RadiationMap:
         bounds: np.ndarray,
         voxel: float = 0.10,
         occupancy_threshold: float = 0.5,
-        alpha_mode: str = "moving_average",
+        alpha_mode: str = DEFAULT_ALPHA_MODE,
     ) -> None:
         self.voxel = float(voxel)
         self.bounds, self.shape = grid_geometry(bounds, self.voxel)
