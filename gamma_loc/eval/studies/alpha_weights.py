@@ -163,23 +163,27 @@ def load_records(path: str) -> dict[str, list[dict]]:
 
 
 def print_active(records: dict[str, list[dict]], modes: list[str]) -> None:
+    """The paired comparison as a markdown table (docs/mapping.md)."""
     keys = ("waypoints", "error_cm", "dwell_min", "distance_m")
+    print(
+        "| mode | weighting | success | waypoints | error cm | dwell min | path m "
+        "| paired d dwell min | d path m | d error cm |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for m in modes:
         ref = [r for r in records["moving_average"] if r["mode"] == m]
         for weighting, recs in records.items():
             mine = [r for r in recs if r["mode"] == m]
             ok = [r for r in mine if r["success"]]
-            means = "  ".join(
-                f"{k} {np.mean([r[k] for r in ok]):.2f}" if ok else f"{k} -" for k in keys
-            )
-            line = f"active {m:>8s} {weighting:15s} success {len(ok)}/{len(mine)}  {means}"
+            means = [f"{np.mean([r[k] for r in ok]):.2f}" if ok else "-" for k in keys]
+            diffs = ["-", "-", "-"]
             if weighting != "moving_average":
-                diffs = []
-                for k in ("dwell_min", "distance_m", "error_cm"):
-                    mean, se, n = paired_difference(ref, mine, k)
-                    diffs.append(f"d{k} {mean:+.2f}+-{se:.2f}")
-                line += f"  vs moving_average (n={n}): " + " ".join(diffs)
-            print(line, flush=True)
+                for j, k in enumerate(("dwell_min", "distance_m", "error_cm")):
+                    mean, se, _pairs = paired_difference(ref, mine, k)
+                    diffs[j] = f"{mean:+.2f} ± {se:.2f}"
+            label = "adaptive" if m == "adaptive" else f"{m} m"
+            cells = [label, f"`{weighting}`", f"{len(ok)}/{len(mine)}", *means, *diffs]
+            print("| " + " | ".join(cells) + " |", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,9 +4,9 @@ Algorithm 1 for dwell t, with counts = length(z_t), dwell times T_1..T_t and a m
 positive voxels (p_j >= threshold) move towards p_j by alpha_c, negative ones by alpha_t,
 m_j <- m_j + alpha (p_j - m_j). ``T_t`` is the cumulative measurement time at the end of dwell t
 (the sum of dwell durations: "negative measurements are scaled by the duration of z(t)"), so
-T_t - T_{t-1} = d_t, this dwell's duration. Two readings of the weights (``mode``):
+T_t - T_{t-1} = d_t, this dwell's duration. Three readings of the weights (``mode``):
 
-``"moving_average"`` (default): the update the paper says Algorithm 1 "simplifies to", a running
+``"moving_average"``: the update the paper says Algorithm 1 "simplifies to", a running
     mean in which every dwell keeps its weight: alpha_c = c_t / sum_{k<=t} c_k and
     alpha_t = d_t / sum_{k<=t} d_k = (T_t - T_{t-1}) / (T_t - T_0). The map is then the counts-
     (positives) or time- (negatives) weighted mean of the dwells' p.
@@ -14,11 +14,13 @@ T_t - T_{t-1} = d_t, this dwell's duration. Two readings of the weights (``mode`
     sum_{k=1}^{t-1} c_k, alpha_c = c_t / total counts, alpha_t = (T_t - T_{t-1}) / (T_t - T_1).
     Both sums skip one dwell, so alpha = 1 at t = 2 (the second dwell overwrites the first) and
     alpha_c > 1 whenever a dwell has more counts than all earlier ones together.
-``"counts"``: the moving average with the absence term weighted by counts as well as the
+``"counts"`` (default, chosen on paired active and passive runs, docs/mapping.md): the moving
+    average with the absence term weighted by counts as well as the
     presence term, alpha_c = alpha_t = c_t / sum_{k<=t} c_k: the map is the counts-weighted mean
     of the dwells' p. With the dwell-until-N-cones policy the near dwells are short but carry as
     many photons as the far ones, so they erase the far dwells' wide blob at the same rate as
     they add their own peak (under ``moving_average`` a 10 s near dwell moves m by 10/T_t only).
+    A dwell without counts then changes nothing (it carries no photon, so no evidence either way).
 
 Decisions the paper leaves open (DESIGN.md section 7; docs/mapping.md has the measured effect):
 
@@ -35,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 ALPHA_MODES = ("moving_average", "listing", "counts")
-DEFAULT_ALPHA_MODE = "moving_average"  # docs/mapping.md: chosen on paired runs
+DEFAULT_ALPHA_MODE = "counts"  # docs/mapping.md: chosen on paired active and passive runs
 
 
 @dataclass(frozen=True)
