@@ -123,7 +123,7 @@ def run_passive_trial(task: PassiveTask) -> dict:
         s.voxel_m,
         s.imaging,
         s.extraction,
-        s.alpha_mode,
+        alpha_mode=s.alpha_mode,
     )
     filters = {}
     for iso in test.isotopes:
