@@ -112,6 +112,11 @@ def _planner(state_file, *extra: str) -> ConsoleProcess:
     return ConsoleProcess("fim_planner", args)
 
 
+# The feeder's estimates are map rows (no fit, no activity sigma): the paper's spread rule stops
+# on them; the default "sigma" rule waits for a fitted row (planning/stop.py).
+PAPER_STOP = ("stop_rule:=spread", "stop_spread:=0.15")
+
+
 def test_planner_bootstraps_uses_the_map_resumes_after_a_crash_and_stops(ros_node, tmp_path):
     watch = Watch(ros_node)
     feed = Feeder(ros_node)
@@ -121,7 +126,7 @@ def test_planner_bootstraps_uses_the_map_resumes_after_a_crash_and_stops(ros_nod
     ring = np.array([[5.0, 7.5, 7.5], [8.75, 9.67, 8.5], [8.75, 5.33, 6.5]])
     p0 = ring[0]
     now = time.time()
-    planner = _planner(state_file)
+    planner = _planner(state_file, *PAPER_STOP)
     try:
         assert spin_until(ros_node, lambda: bool(watch.states), 30.0), planner.output()
         feed.pose(p0)
@@ -154,7 +159,7 @@ def test_planner_bootstraps_uses_the_map_resumes_after_a_crash_and_stops(ros_nod
     assert state_file.exists()
 
     watch.states.clear()
-    planner = _planner(state_file)
+    planner = _planner(state_file, *PAPER_STOP)
     try:
         # The restarted planner restored both dwells and does not re-plan them.
         assert spin_until(ros_node, lambda: bool(watch.states), 30.0), planner.output()
