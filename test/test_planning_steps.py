@@ -128,7 +128,9 @@ def test_table2_steps_in_the_papers_range_and_shrink_on_approach():
     for r, s in runs:
         if r[0] > 7.0:
             assert s[0] > 2.0, (r[0], s[0])  # a far start approaches quickly
-        approach = r > 4.0  # the approach phase (nearer, d_B ~ 1 m takes over: the circle)
+        # The approach phase: until the robot first comes within 4 m (nearer, d_B ~ 1 m takes
+        # over: the circle; the whole-path stand-off can send it out past 4 m again later).
+        approach = np.cumsum(r <= 4.0) == 0
         assert np.all(np.diff(s[approach]) < 0), (r, s)  # steps shrink as the robot closes in
         far_steps += list(s[r > 5.0])
         near_steps += list(s[r < 3.0])
