@@ -36,6 +36,7 @@ from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.listmode import concat, event_slices
 from gamma_loc.mapping.estimate import DwellCones, EstimatorSettings, SourceFitter
+from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.occupancy.sources import extract_sources
@@ -156,13 +157,14 @@ class MappingSensor:
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     extraction: ExtractionSettings = field(default_factory=ExtractionSettings)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
+    alpha_mode: str = DEFAULT_ALPHA_MODE  # Algorithm 1 weights (docs/mapping.md)
 
     def __post_init__(self) -> None:
         self.imaging = self.imaging.validate()
         self.grid = SkyGrid.from_resolution(self.imaging.resolution_deg)
         self.windows = {iso: resolve_window(iso, self.imaging) for iso in self.isotopes}
         self.camera = CameraSimulator(self.world, self.rng)
-        self.map = RadiationMap(self.bounds, self.voxel_m)
+        self.map = RadiationMap(self.bounds, self.voxel_m, alpha_mode=self.alpha_mode)
         self.dwells = 0
         # the estimate: the list-mode fit of every dwell's cones, seeded by the map
         self.fitter = SourceFitter(self.bounds, self.estimator)

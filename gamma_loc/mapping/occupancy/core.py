@@ -34,6 +34,7 @@ from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
+from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
 from gamma_loc.mapping.occupancy.persistence import load_snapshot, save_snapshot
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.protocol import (
@@ -66,7 +67,7 @@ class OccupancySettings:
     bounds: tuple[float, ...] = (0.0, 0.0, 0.0, 15.0, 15.0, 15.0)  # xmin ymin zmin xmax ...
     voxel: float = 0.10
     occupancy_threshold: float = 0.5
-    alpha_mode: str = "moving_average"
+    alpha_mode: str = DEFAULT_ALPHA_MODE
     sources: SourceSelection = field(default_factory=SourceSelection)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     fit_isotopes: tuple[str, ...] = ("Cs-137",)  # windows whose events are kept for the fit
