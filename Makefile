@@ -3,12 +3,16 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# tf2_msgs (TFMessage) built from interfaces/tf2_msgs with PyPI's rosidl toolchain, into the venv
+TF2_STAMP := $(VENV)/.tf2_msgs-built
+TF2_BUILD := $(VENV)/.build/tf2_msgs
+TF2_SOURCES := $(wildcard interfaces/tf2_msgs/*.txt interfaces/tf2_msgs/*.xml interfaces/tf2_msgs/msg/*)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_PYTHON_CHECK_FIELDS ?= 1
 
 .PHONY: setup demo test test-long lint bench clean system-deps
 
-setup: $(STAMP)
+setup: $(STAMP) $(TF2_STAMP)
 
 # open3d links libusb-1.0 at import time; it comes from Debian.
 system-deps:
@@ -29,6 +33,24 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml | syst
 	$(PY) -m pip install -q -r requirements.txt -c constraints.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
+
+# The venv is the ament prefix the ROS wheels install into; the interface package goes there too.
+# The log stays in $(TF2_BUILD)/build.log; it is printed when a step fails.
+$(TF2_STAMP): $(STAMP) $(TF2_SOURCES)
+	@command -v cmake >/dev/null && command -v cc >/dev/null && command -v c++ >/dev/null || \
+	  { echo "error: building tf2_msgs needs cmake, gcc and g++ (apt-get install cmake gcc g++)"; exit 1; }
+	@echo "building tf2_msgs (TFMessage) into $(VENV) (about a minute)"
+	@rm -rf $(TF2_BUILD) && mkdir -p $(TF2_BUILD)
+	@V=$(abspath $(VENV)); export PATH=$$V/bin:$$PATH AMENT_PREFIX_PATH=$$V; \
+	  gen=$$(command -v ninja >/dev/null && echo Ninja || echo "Unix Makefiles"); \
+	  { cmake -G "$$gen" -S interfaces/tf2_msgs -B $(TF2_BUILD) -DCMAKE_PREFIX_PATH=$$V \
+	      -DCMAKE_INSTALL_PREFIX=$$V -DPython3_EXECUTABLE=$$V/bin/python \
+	      -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF && \
+	    cmake --build $(TF2_BUILD) -j $$(nproc) && cmake --install $(TF2_BUILD); } \
+	  >$(TF2_BUILD)/build.log 2>&1 || \
+	  { tail -40 $(TF2_BUILD)/build.log; echo "error: building tf2_msgs failed (log: $(TF2_BUILD)/build.log)"; exit 1; }
+	@$(PY) -c "from tf2_msgs.msg import TFMessage" || { echo "error: tf2_msgs built but does not import"; exit 1; }
+	@touch $(TF2_STAMP)
 
 demo: setup
 	$(VENV)/bin/gamma-loc demo --out demo_out
