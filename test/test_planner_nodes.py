@@ -233,5 +233,5 @@ def test_sim_robot_drives_straight_at_its_speed_on_simulated_time(ros_node):
         q = recent[-1].pose.pose.orientation
         assert math.isclose(2 * math.atan2(q.z, q.w), math.atan2(0.8, 0.6), abs_tol=1e-6)
         assert recent[-1].pose.pose.position.z == pytest.approx(3.0)
-        assert recent[-1].child_frame_id == "base_link" and recent[-1].header.frame_id == "map"
+        assert recent[-1].child_frame_id == "base_link" and recent[-1].header.frame_id == "odom"
         assert recent[-1].twist.twist.linear.x == pytest.approx(0.5)

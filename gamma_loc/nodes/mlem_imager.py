@@ -1,8 +1,11 @@
 """``mlem_imager``: dwell detection and 4pi list-mode MLEM, one sky image per dwell and isotope.
 
-Subscribes ``/gamma_camera/events`` (PointCloud2, DESIGN.md s.4) and ``/odom``. Camera pose =
-odometry pose composed with ``camera_mount`` ([x, y, z, roll, pitch, yaw], base_link ->
-gamma_camera). A dwell starts once the robot has been still for ``settle_time`` and ends at
+Subscribes ``/gamma_camera/events`` (PointCloud2, DESIGN.md s.4), ``/odom``, ``/tf`` and
+``/tf_static``. Camera pose = TF's ``map_frame -> ... -> camera_frame`` at each odometry stamp,
+or, where TF does not connect them, the odometry pose composed with ``camera_mount``
+([x, y, z, roll, pitch, yaw], base_link -> gamma_camera; ``msg_adapters.tf``). With
+``publish_mount`` the node owns the mount and latches it on ``/tf_static``. A dwell starts once
+the robot has been still for ``settle_time`` and ends at
 ``min_cones`` imageable events, after ``max_dwell`` seconds or when the robot moves
 (:mod:`gamma_loc.imaging.dwells`). With ``motion: free`` it images while the robot moves instead:
 the stream is cut into slices of ``slice_s`` seconds, every event is posed with the odometry at
@@ -22,10 +25,10 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 
+from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.imaging.config import RANGES, SENSITIVITY_CHOICES, SEQUENCING_CHOICES
 from gamma_loc.imaging.dwells import DWELL_RANGES, Dwell
 from gamma_loc.imaging.imager import dwell_report, imager_from_parameters
@@ -42,8 +45,7 @@ from gamma_loc.nodes.common import (
 )
 from msg_adapters.dwell import dwell_to_messages
 from msg_adapters.events import pointcloud2_to_hits
-from msg_adapters.stamps import to_sec
-from msg_adapters.transforms import odometry_to_matrix
+from msg_adapters.tf import CameraPoseInput, publish_mount
 
 NODE_NAME = "mlem_imager"
 # Dwells kept latched: a mapper or planner restarted after a crash still gets every dwell made
@@ -125,6 +127,13 @@ PARAMETERS = [
     ParamSpec("image_topic", "/gamma_camera/image", "sky images out", read_only=True),
     ParamSpec("dwell_topic", "/gamma_camera/dwell", "dwell records out", read_only=True),
     ParamSpec("camera_frame", "gamma_camera", "frame of the sky image", read_only=True),
+    ParamSpec("base_frame", "base_link", "robot frame the mount hangs from", read_only=True),
+    ParamSpec(
+        "publish_mount",
+        False,
+        "own the mount: latch camera_mount as base_frame -> camera_frame on /tf_static",
+        read_only=True,
+    ),
     ParamSpec("map_frame", "map", "frame of the dwell record's camera pose", read_only=True),
     ParamSpec("diagnostics_period", 1.0, "seconds between /diagnostics", (0.05, 60.0)),
 ]
@@ -137,7 +146,15 @@ TOPICS = [
         "list-mode events (DESIGN.md s.4)",
         "reliable, depth 100",
     ),
-    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "robot pose in map", "default, depth 50"),
+    TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "robot pose, any frame TF links to map"),
+    TopicSpec("/tf", "tf2_msgs/msg/TFMessage", "sub", "map -> odom -> base_link (optional)"),
+    TopicSpec(
+        "/tf_static",
+        "tf2_msgs/msg/TFMessage",
+        "pub",
+        "sub: base_link -> gamma_camera; pub with publish_mount",
+        "reliable, transient local, depth 100",
+    ),
     TopicSpec(
         "/gamma_camera/image",
         "sensor_msgs/msg/Image",
@@ -181,8 +198,7 @@ class MlemImager(Node):
         self.create_subscription(
             PointCloud2, self.p["events_topic"], self._on_events, reliable_qos(100)
         )
-        if not self.p["assume_static"]:
-            self.create_subscription(Odometry, self.p["odom_topic"], self._on_odom, 50)
+        self._pose_input()
         self.jobs: queue.Queue[Dwell | None] = queue.Queue()
         self.busy = False
         self.last_dwell: dict[str, str] = {}
@@ -204,16 +220,17 @@ class MlemImager(Node):
         with self.lock:
             self._queue(self.core.add_events(hits))
 
-    def _on_odom(self, msg: Odometry) -> None:
-        try:
-            pose = odometry_to_matrix(msg)
-        except ValueError:
-            with self.lock:
-                self.core.counters.bad_odometry += 1
-            return
-        t = to_sec(msg.header.stamp)
-        if t <= 0:
-            t = self.get_clock().now().nanoseconds * 1e-9
+    def _pose_input(self) -> None:
+        mount = pose_from_xyz_rpy(list(self.p["camera_mount"]))
+        frames = self.p["base_frame"], self.p["camera_frame"]
+        self.mount_pub = publish_mount(self, mount, *frames) if self.p["publish_mount"] else None
+        self.poses = None
+        if not self.p["assume_static"]:
+            self.poses = CameraPoseInput(
+                self, self.p["odom_topic"], self._on_pose, mount, self.p["map_frame"], frames[1]
+            )
+
+    def _on_pose(self, t: float, pose) -> None:
         with self.lock:
             self._queue(self.core.add_odometry(t, pose))
 
@@ -255,6 +272,8 @@ class MlemImager(Node):
             imaging=str(self.busy),
             last_error=self.last_error,
         )
+        if self.poses is not None:
+            values.update(self.poses.status())
         values.update({f"last_dwell.{k}": v for k, v in self.last_dwell.items()})
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN,

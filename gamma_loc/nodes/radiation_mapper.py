@@ -15,12 +15,12 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.geometry.boxes import bounds_error
 from gamma_loc.mapping.factory import MODES, make_mapper
 from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
@@ -39,8 +39,8 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
 from msg_adapters.pointcloud import array_to_pointcloud2
-from msg_adapters.stamps import from_sec, to_sec
-from msg_adapters.transforms import odometry_to_matrix
+from msg_adapters.stamps import from_sec
+from msg_adapters.tf import CameraPoseInput
 
 NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
@@ -168,7 +168,9 @@ class RadiationMapper(Node):
         else:
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
-            self.create_subscription(Odometry, odom, self._on_odom, 50)
+            mount = pose_from_xyz_rpy(list(self.p["mlem3d_camera_mount"]))
+            frame = self.p["map_frame"]
+            self.poses = CameraPoseInput(self, odom, self.core.add_pose, mount, frame)
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
@@ -192,15 +194,6 @@ class RadiationMapper(Node):
             self._bad_message("events", err)
             return
         self.core.add_events(hits)
-
-    def _on_odom(self, msg) -> None:
-        try:
-            pose = odometry_to_matrix(msg)
-        except ValueError as err:
-            self._bad_message("odometry", err)
-            return
-        t = to_sec(msg.header.stamp)
-        self.core.add_pose(t if t > 0 else self.get_clock().now().nanoseconds * 1e-9, pose)
 
     def _bad_message(self, what: str, err: Exception) -> None:
         self.bad_messages += 1

@@ -1,9 +1,13 @@
 """``sim_robot``: a simulated robot that drives straight to each goal and publishes odometry.
 
 Subscribes ``/goal_pose`` (geometry_msgs/PoseStamped in ``map``; a new goal replaces the current
-one) and publishes ``/odom`` (nav_msgs/Odometry, frame ``map``, child ``base_link``) at ``rate`` Hz
-of the node's clock, so with ``use_sim_time`` it follows ``/clock``. Kinematics:
-``gamma_loc.sim.robot.StraightLineRobot`` (3D, or planar at the start height).
+one) and publishes, at ``rate`` Hz of the node's clock (so with ``use_sim_time`` it follows
+``/clock``), what a real stack publishes: ``/odom`` (nav_msgs/Odometry in ``frame_id``, child
+``base_link``) and, on ``/tf``, ``map -> frame_id`` (the localisation's correction,
+``map_to_odom``) and ``frame_id -> base_link`` (the odometry). The default ``map_to_odom`` is the
+identity, so ``/odom`` read as if in ``map`` is still right; with another one only TF readers
+are. With ``frame_id: map`` it publishes ``/odom`` in ``map`` and ``map -> base_link``.
+Kinematics: ``gamma_loc.sim.robot.StraightLineRobot`` (3D, or planar at the start height).
 """
 
 from __future__ import annotations
@@ -15,8 +19,10 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
+from gamma_loc.geometry import invert_pose, pose_from_xyz_rpy
 from gamma_loc.nodes.common import ParamSpec, TopicSpec, declare_parameters, latched_qos, run_node
 from gamma_loc.sim.robot import StraightLineRobot
+from msg_adapters.tf import HAVE_TF, TFMessage, matrix_to_transform_stamped, tf_message
 from msg_adapters.transforms import matrix_to_odometry
 
 NODE_NAME = "sim_robot"
@@ -29,7 +35,17 @@ PARAMETERS = [
     ParamSpec("speed", 0.5, "driving speed, m/s", range=(0.001, 100.0)),
     ParamSpec("planar", False, "ground robot: never changes height"),
     ParamSpec("rate", 20.0, "odometry rate, Hz (node clock)", range=(0.1, 1000.0)),
-    ParamSpec("frame_id", "map", "odometry frame", read_only=True),
+    ParamSpec("frame_id", "odom", "odometry frame", read_only=True),
+    ParamSpec("map_frame", "map", "frame of the goals and of TF's root", read_only=True),
+    ParamSpec(
+        "map_to_odom",
+        [0.0] * 6,
+        "map -> frame_id on /tf [x, y, z (m), roll, pitch, yaw (rad)]",
+        (-1e4, 1e4),
+        length=6,
+        read_only=True,
+    ),
+    ParamSpec("publish_tf", True, "publish map -> frame_id -> base_link on /tf", read_only=True),
     ParamSpec("child_frame_id", "base_link", "robot frame", read_only=True),
     ParamSpec("goal_topic", "/goal_pose", "goals to drive to", read_only=True),
     ParamSpec("odom_topic", "/odom", "odometry output", read_only=True),
@@ -43,7 +59,8 @@ TOPICS = [
         "goal in map (orientation ignored: the robot faces its direction of travel)",
         "reliable, transient local, depth 1",
     ),
-    TopicSpec("/odom", "nav_msgs/msg/Odometry", "pub", "pose in map, twist in base_link"),
+    TopicSpec("/odom", "nav_msgs/msg/Odometry", "pub", "pose in frame_id, twist in base_link"),
+    TopicSpec("/tf", "tf2_msgs/msg/TFMessage", "pub", "map -> odom -> base_link"),
 ]
 
 
@@ -60,6 +77,13 @@ class SimRobot(Node):
             yaw=float(self.p["start_yaw"]),
         )
         self.pub = self.create_publisher(Odometry, self.p["odom_topic"], 50)
+        self.map_odom = pose_from_xyz_rpy(list(self.p["map_to_odom"]))
+        if self.p["frame_id"] == self.p["map_frame"]:
+            self.map_odom = np.eye(4)
+        self.odom_map = invert_pose(self.map_odom)
+        self.pub_tf = None
+        if self.p["publish_tf"] and HAVE_TF:
+            self.pub_tf = self.create_publisher(TFMessage, "/tf", 100)
         self.create_subscription(PoseStamped, self.p["goal_topic"], self._on_goal, latched_qos(1))
         self.last_t: float | None = None
         self.goals = 0
@@ -73,9 +97,9 @@ class SimRobot(Node):
         frame = msg.header.frame_id
         p = msg.pose.position
         goal = np.array([p.x, p.y, p.z], dtype=float)
-        if frame not in ("", self.p["frame_id"]):
+        if frame not in ("", self.p["map_frame"]):
             self.get_logger().warning(
-                f"goal in frame {frame!r} ignored (need {self.p['frame_id']})"
+                f"goal in frame {frame!r} ignored (need {self.p['map_frame']})"
             )
             return
         if not np.isfinite(goal).all():
@@ -101,16 +125,26 @@ class SimRobot(Node):
                     f"(odometer {self.robot.odometer_m:.2f} m)"
                 )
         self.last_t = t if self.last_t is None else max(self.last_t, t)
-        pose = self.robot.pose()
+        pose = self.robot.pose()  # in map
         v_base = pose[:3, :3].T @ self.robot.velocity
+        odom_pose = self.odom_map @ pose
+        stamp = now.to_msg()
         msg = matrix_to_odometry(
-            pose,
+            odom_pose,
             frame_id=self.p["frame_id"],
             child_frame_id=self.p["child_frame_id"],
-            stamp=now.to_msg(),
+            stamp=stamp,
             linear_velocity=v_base,
         )
         self.pub.publish(msg)
+        if self.pub_tf is not None:
+            odom, base = self.p["frame_id"], self.p["child_frame_id"]
+            chain = [matrix_to_transform_stamped(odom_pose, odom, base, stamp)]
+            if odom != self.p["map_frame"]:
+                chain.insert(
+                    0, matrix_to_transform_stamped(self.map_odom, self.p["map_frame"], odom, stamp)
+                )
+            self.pub_tf.publish(tf_message(chain))
 
 
 def main(args: list[str] | None = None) -> int:
