@@ -200,6 +200,9 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
     elif args.tcp is not None:
         host, port = args.tcp
         control = port - 1 if args.control_port is None else args.control_port
+        if control < 1 and args.control_port is None:  # never "none" without saying so
+            print(f"up: warning: --tcp port {port} has no port P-1 for the control port: "
+                  "none used (give --control-port P)", file=__import__("sys").stderr, flush=True)
         driver.update(transport="tcp", host=host, port=port, control_port=control)
     elif args.udp is not None:
         driver.update(transport="udp", udp_port=args.udp, udp_bind=args.udp_bind)

@@ -24,6 +24,7 @@ from gamma_loc.nodes.common import (
     reliable_qos,
     run_node,
 )
+from gamma_loc.polaris.link_log import LinkLog
 from gamma_loc.polaris.timebase import TimeMapper
 from gamma_loc.polaris.transport import TransportStatus
 from msg_adapters.events import hits_to_pointcloud2
@@ -209,7 +210,7 @@ class CameraDriver(Node):
         self.published_msgs = 0
         self.published_hits = 0
         self._rate_ref = (time.monotonic(), 0, 0)
-        self._was_connected = False
+        self.link_log = LinkLog(started=time.monotonic())
         self.transport.start()
         self.create_timer(self.p["publish_period"], self._publish)
         self.create_timer(self.p["diagnostics_period"], self._diagnostics)
@@ -248,12 +249,8 @@ class CameraDriver(Node):
         return (st.decoder.hits - hits_ref) / dt, (st.decoder.events - ev_ref) / dt
 
     def _log_link_change(self, st: TransportStatus) -> None:
-        connected = st.state == "connected"
-        if connected and not self._was_connected:
-            self.get_logger().info(f"{st.endpoint}: connected (generation {st.generation})")
-        elif self._was_connected and not connected:
-            self.get_logger().warning(f"{st.endpoint}: {st.state}: {st.last_error}")
-        self._was_connected = connected
+        for level, line in self.link_log.update(st, time.monotonic()):
+            (self.get_logger().info if level == "info" else self.get_logger().warning)(line)
 
     def _diagnostics(self) -> None:
         st = self.transport.status()
