@@ -20,9 +20,10 @@ DISPLAY_CLASS = {
     "visualization_msgs/msg/MarkerArray": "rviz_default_plugins/MarkerArray",
     "geometry_msgs/msg/PoseStamped": "rviz_default_plugins/Pose",
     "nav_msgs/msg/Odometry": "rviz_default_plugins/Odometry",
+    "sensor_msgs/msg/Image": "rviz_default_plugins/Image",
 }
 SHOWN = ("/radiation_map/voxels", "/radiation_map/sources", "/radiation_map/markers",
-         "/goal_pose", "/odom")  # fmt: skip
+         "/goal_pose", "/odom", "/gamma_camera/events", "/gamma_camera/image")  # fmt: skip
 
 
 def _topic_specs(direction: str) -> dict[str, object]:
@@ -73,3 +74,13 @@ def test_rviz_goal_tool_matches_the_robot_subscription():
     if _latched(robot_sub):
         assert goal[0]["Topic"]["Durability Policy"] == "Transient Local"
     assert goal[0]["Topic"]["Reliability Policy"] == "Reliable"
+
+
+def test_rviz_shows_tf_so_the_events_in_gamma_camera_are_placed_in_map():
+    config = yaml.safe_load(RVIZ.read_text())
+    displays = config["Visualization Manager"]["Displays"]
+    tf = [d for d in displays if d["Class"] == "rviz_default_plugins/TF"]
+    assert len(tf) == 1 and tf[0]["Enabled"] is True
+    # the events cloud is in gamma_camera: RViz needs map -> ... -> gamma_camera from TF
+    publishers = _topic_specs("pub")
+    assert "/tf" in publishers and "/tf_static" in publishers

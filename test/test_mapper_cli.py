@@ -43,7 +43,8 @@ def _pose_at(segs, t):
     return segs[-1][3]
 
 
-def write_sim_bag(path, seed=21, chunk=0.5):
+def write_sim_bag(path, seed=21, chunk=0.5, extra=None):
+    """``extra(bag)``: writes more into the bag before it is closed."""
     world = World(
         sources=[PointSource(iso, 100.0 * UCI_TO_BQ, pos) for iso, pos in TRUTH.items()],
         background_cps=5.0,
@@ -67,6 +68,8 @@ def write_sim_bag(path, seed=21, chunk=0.5):
             if hits.size:
                 cloud = hits_to_pointcloud2(hits, stamp_sec=t)
                 bag.write("/gamma_camera/events", cloud, int(round((t + chunk) * 1e9)))
+        if extra is not None:
+            extra(bag)
 
 
 @pytest.fixture(scope="module")

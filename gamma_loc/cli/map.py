@@ -57,24 +57,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="map_out", help="output directory (default: map_out)")
     parser.add_argument(
         "--isotopes",
-        default="auto",
+        default=None,
         help="comma-separated isotopes or LO:HI keV windows to map, or 'auto': the isotopes whose "
-        "lines stand out of the dwells' spectrum (default)",
+        "lines stand out of the dwells' spectrum (default: the bag's config, else auto)",
     )
     parser.add_argument(
         "--bounds",
         type=_floats(6, "--bounds"),
-        help="map box xmin,ymin,zmin,xmax,ymax,zmax in metres (default: dwells +/- --margin)",
+        help="map box xmin,ymin,zmin,xmax,ymax,zmax in metres (default: the bag's config, else "
+        "the dwells +/- --margin)",
     )
     parser.add_argument("--margin", type=_in_range(0.1, 50.0), default=3.0,
                         help="metres around the dwells for the default box (3)")  # fmt: skip
-    parser.add_argument("--voxel", type=_in_range(0.01, 2.0), default=0.10,
-                        help="voxel edge in metres (0.10)")  # fmt: skip
+    parser.add_argument("--voxel", type=_in_range(0.01, 2.0), default=None,
+                        help="voxel edge in metres (the bag's config, else 0.10)")  # fmt: skip
     parser.add_argument(
         "--camera-mount",
         type=_floats(6, "--camera-mount"),
-        default=[0.0] * 6,
-        help="base_link -> gamma_camera as x,y,z,roll,pitch,yaw (default: identity)",
+        default=None,
+        help="base_link -> gamma_camera as x,y,z,roll,pitch,yaw (default: the bag's /tf_static "
+        "or config, else identity)",
     )
     parser.add_argument("--events-topic", default="/gamma_camera/events")
     parser.add_argument("--odom-topic", default="/odom")
@@ -155,6 +157,47 @@ def _read_bag(args) -> tuple[list, np.ndarray, dict]:
     return dwells, np.array(trajectory).reshape(-1, 3), stats
 
 
+MAP_DEFAULTS = {
+    "camera_mount": "identity",
+    "bounds": "the dwells +/- --margin",
+    "voxel_size": "0.10 m",
+    "isotopes": "auto",
+}
+
+
+def _apply_bag_config(args) -> None:
+    """Options not given on the command line come from the bag's config, else the defaults;
+    says on stderr which (msg_adapters.bag_config)."""
+    from msg_adapters.bag import BagError
+    from msg_adapters.bag_config import describe, read_bag_config
+
+    try:
+        cfg, problems = read_bag_config(args.bag)
+    except BagError as err:
+        raise InputError(Path(args.bag), str(err).removeprefix(f"{args.bag}: ")) from err
+    given = {
+        "camera_mount": args.camera_mount is not None,
+        "bounds": args.bounds is not None,
+        "voxel_size": args.voxel is not None,
+        "isotopes": args.isotopes is not None,
+    }
+    for key in [k for k, g in given.items() if g]:
+        cfg.values.pop(key, None)
+        cfg.origin.pop(key, None)
+    lines = describe(cfg, MAP_DEFAULTS, skip=[k for k, g in given.items() if g])
+    for line in problems + lines:
+        print(f"{args.bag}: {line}", file=sys.stderr)
+    if args.camera_mount is None:
+        args.camera_mount = cfg.get("camera_mount")
+    if args.bounds is None:
+        args.bounds = cfg.get("bounds")
+    if args.voxel is None:
+        args.voxel = cfg.get("voxel_size") or 0.10
+    if args.isotopes is None:
+        iso = cfg.get("isotopes")
+        args.isotopes = ",".join(iso) if iso else "auto"
+
+
 def _named_isotopes(spec: str) -> list[str] | None:
     """The isotopes / windows of ``--isotopes`` (None for 'auto'), checked before any work."""
     from gamma_loc.imaging.config import ImagingConfig
@@ -197,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
     from gamma_loc.mapping.occupancy.offline import auto_bounds, map_dwells
     from gamma_loc.mapping.protocol import SourceSelection
 
+    _apply_bag_config(args)
     named = _named_isotopes(args.isotopes)
     dwells, trajectory, stats = _read_bag(args)
     bag = Path(args.bag)

@@ -213,11 +213,10 @@ class _RosSide:
 
     def __init__(self, args, t_base_camera: np.ndarray, t_map_base0: np.ndarray) -> None:
         import rclpy
-        from nav_msgs.msg import Odometry
         from rclpy.parameter import Parameter
 
         from gamma_loc.polaris.server import PoseHistory
-        from msg_adapters.transforms import odometry_to_matrix
+        from msg_adapters.tf import CameraPoseInput
 
         self._rclpy = rclpy
         rclpy.init(args=None)
@@ -228,17 +227,13 @@ class _RosSide:
         self.t_base_camera = t_base_camera
         self.history = PoseHistory()
         self.t_map_base0 = t_map_base0
-        self._odom_to_matrix = odometry_to_matrix
-        if args.pose is None:
-            self.node.create_subscription(Odometry, args.odom_topic, self._on_odom, 50)
         self._lock = threading.Lock()
+        if args.pose is None:  # /odom in any frame TF links to map (msg_adapters.tf)
+            self.poses = CameraPoseInput(self.node, args.odom_topic, self._on_pose, t_base_camera)
 
-    def _on_odom(self, msg) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if stamp <= 0:
-            stamp = self.now()
+    def _on_pose(self, t: float, t_map_base: np.ndarray) -> None:
         with self._lock:
-            self.history.add(stamp, self._odom_to_matrix(msg))
+            self.history.add(t, t_map_base)
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9

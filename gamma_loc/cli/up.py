@@ -197,6 +197,7 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         )
         driver.update(transport="tcp", host="127.0.0.1", port=port, control_port=control)
         nodes.append("sim_robot")
+        mode_params["mlem_imager"]["publish_mount"] = True  # the scenario's mount: on /tf_static
     elif args.tcp is not None:
         host, port = args.tcp
         control = port - 1 if args.control_port is None else args.control_port
@@ -222,6 +223,11 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         inputs = [t for t in ("/gamma_camera/events", "/odom") if t in in_bag]
         if not inputs:
             raise InputError(args.replay, "has neither /gamma_camera/events nor /odom")
+        inputs += [t for t in ("/tf", "/tf_static") if t in in_bag]  # the poses, the mount
+        from gamma_loc.cli.replay_config import replay_parameters
+
+        for node, values in replay_parameters(args.replay).items():
+            scenario_params.setdefault(node, {}).update(values)
         nodes.remove("camera_driver")
         if "/gamma_camera/events" not in in_bag:
             nodes.remove("mlem_imager")  # images come from the bag itself

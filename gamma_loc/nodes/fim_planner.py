@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
@@ -47,7 +46,7 @@ from msg_adapters.estimates import estimates_from_message
 from msg_adapters.mission import STATE_STATUS_NAME, goal_message, state_message
 from msg_adapters.pointcloud import PointCloudError
 from msg_adapters.stamps import to_sec
-from msg_adapters.transforms import odometry_to_matrix
+from msg_adapters.tf import CameraPoseInput
 
 __all__ = ["PARAMETERS", "STATE_STATUS_NAME", "TOPICS", "FimPlanner", "main"]
 
@@ -168,7 +167,7 @@ class FimPlanner(Node):
         on_image = lambda m: self._on_dwells(dwells.add_image(m))  # noqa: E731
         self.create_subscription(Image, "/gamma_camera/image", on_image, inbound)
         self.create_subscription(PointCloud2, "/radiation_map/estimates", self._on_table, latched)
-        self.create_subscription(Odometry, "/odom", self._on_odom, 50)
+        self.poses = CameraPoseInput(self, "/odom", self._on_pose, self.mount, p["map_frame"])
         self.create_service(Trigger, "~/reset", self._on_reset)
         # Waiting for the map and publishing the state run on wall time: the latency they cover
         # is processing, which does not speed up with simulated time.
@@ -214,11 +213,8 @@ class FimPlanner(Node):
         self.session.set_table(table, to_sec(msg.header.stamp), time.monotonic())
         self._tick()
 
-    def _on_odom(self, msg) -> None:
-        try:
-            pose = odometry_to_matrix(msg)
-        except ValueError:
-            return
+    def _on_pose(self, _t: float, pose) -> None:
+        """T_map_base from /odom (+ TF: msg_adapters.tf)."""
         if self.base_pose is not None:
             self.odom_distance += float(np.linalg.norm(pose[:3, 3] - self.base_pose[:3, 3]))
         self.base_pose = pose
