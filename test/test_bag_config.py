@@ -58,7 +58,7 @@ def test_map_uses_the_bags_config_with_no_flag(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "bag config: bounds" in res.stderr and "defaults used" not in res.stderr
     summary = json.loads(res.stdout)
-    assert summary["bounds"] == pytest.approx(BOUNDS, abs=1e-9)
+    assert np.ravel(summary["bounds"]).tolist() == pytest.approx(BOUNDS, abs=1e-9)
     assert summary["voxel"] == pytest.approx(0.2)
     assert summary["isotopes"] == ["Cs-137", "Co-60"]
     for d in summary["dwell_list"]:
