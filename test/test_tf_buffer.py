@@ -74,8 +74,10 @@ def test_camera_poses_through_tf_use_map_to_odom_and_the_static_mount():
 
 def test_camera_poses_wait_for_a_late_map_to_odom_then_drop_what_never_resolves():
     poses = CameraPoses(mount=MOUNT, tolerance_s=0.2, max_wait_s=1.0)
-    out = feed(poses, np.arange(0.0, 2.0, 0.1), with_tf=False)
-    # odometry in 'odom' and no TF at all: taken as in map (the old behaviour)
+    # odometry in 'odom' and no TF: nothing for max_wait_s (TF may still come; its first
+    # messages often arrive after the first /odom), then taken as in map (the old behaviour)
+    assert feed(poses, np.arange(0.0, 0.95, 0.1), with_tf=False) == []
+    out = feed(poses, np.arange(1.0, 2.0, 0.1), with_tf=False)
     assert len(out) == 20 and poses.counters.source == "odometry"
     np.testing.assert_allclose(out[5][1], base_in_odom(0.5) @ MOUNT, atol=1e-9)
     # once map -> odom arrives it is used; a stamp it cannot cover waits, then is dropped
@@ -97,3 +99,12 @@ def test_odometry_in_the_map_frame_needs_no_tf():
     poses = CameraPoses(mount=MOUNT)
     out = feed(poses, [0.0, 0.5, 1.0], frame="map", with_tf=False)
     np.testing.assert_allclose(out[2][1], base_in_odom(1.0) @ MOUNT, atol=1e-9)
+
+
+def test_tf_heard_after_the_first_odometry_is_used_for_it():
+    poses = CameraPoses(mount=MOUNT, max_wait_s=1.0)
+    assert feed(poses, [0.0, 0.1, 0.2], with_tf=False) == []  # waiting for TF
+    out = feed(poses, [0.3, 0.4])  # map -> odom from 0.3 on: held back to 0.0 (tolerance 0.5)
+    assert [t for t, _ in out] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
+    assert poses.counters.from_odometry == 0
+    np.testing.assert_allclose(out[0][1], MAP_ODOM @ base_in_odom(0.0) @ MOUNT, atol=1e-9)

@@ -169,6 +169,7 @@ class CameraPoses:
         self._odometry: dict[str, PoseBuffer] = {}  # base frame -> T_odom_base, odometry only
         self._last_t = -np.inf
         self._newest_input = -np.inf
+        self._first_odometry = np.inf
         self._noted: set[str] = set()
 
     def add_transform(self, parent: str, child: str, t: float, transform, static=False) -> bool:
@@ -186,6 +187,7 @@ class CameraPoses:
         if not buf.add(float(t), pose):
             return
         buf.trim_before(float(t) - self.tf.history_s)
+        self._first_odometry = min(self._first_odometry, float(t))
         if not self.tf.add(frame, child, t, pose):
             self.tf.rejected -= 1  # the same sample from /tf already, or TF's own parent: fine
         self._newest_input = max(self._newest_input, float(t))
@@ -209,6 +211,8 @@ class CameraPoses:
             self.counters.from_tf += 1
             self.counters.source = "tf"
             return pose[0] @ self.mount
+        if self._newest_input - self._first_odometry < self.max_wait_s:
+            return None  # TF may not have been heard yet: wait before assuming there is none
         mount, known = self.tf.lookup(child, self.camera_frame, [t])
         mount_name = "TF's mount" if known[0] else "camera_mount"
         self._note(
@@ -233,7 +237,7 @@ class CameraPoses:
         while self._pending:
             t, frame, child = self._pending[0]
             pose = self._resolve(t, frame, child)
-            if pose is None and self._newest_input - t <= self.max_wait_s:
+            if pose is None and self._newest_input - t <= self.max_wait_s + 1e-9:
                 break  # a transform it needs may still come
             self._pending.popleft()
             if pose is None:
