@@ -79,7 +79,11 @@ def publish_mount(node, mount: np.ndarray, base_frame: str, camera_frame: str):
 
 class CameraPoseInput:
     """Subscribes odometry, ``/tf`` and ``/tf_static`` on ``node``; calls ``on_pose(t, T)`` with
-    ``T = T_map_camera @ inv(mount)`` in time order (``mount``: the core's camera mount)."""
+    ``T = T_map_camera @ inv(mount)`` in time order (``mount``: the core's camera mount).
+
+    ``true_base``: hand ``T_map_base`` instead, with the mount TF has (``current_mount``; the
+    ``mount`` parameter where TF has none), for a node that turns camera goals into base goals.
+    """
 
     def __init__(
         self,
@@ -89,8 +93,9 @@ class CameraPoseInput:
         mount: np.ndarray,
         map_frame: str = "map",
         camera_frame: str = "gamma_camera",
+        true_base: bool = False,
     ) -> None:
-        self.node, self.on_pose = node, on_pose
+        self.node, self.on_pose, self.true_base = node, on_pose, true_base
         self.mount = np.asarray(mount, dtype=np.float64)
         self.unmount = invert_pose(self.mount)
         self.poses = CameraPoses(map_frame, camera_frame, self.mount)
@@ -138,11 +143,17 @@ class CameraPoseInput:
 
     def _flush(self) -> None:
         for t, camera in self.poses.ready():
-            self.on_pose(t, camera @ self.unmount)
+            unmount = invert_pose(self.current_mount) if self.true_base else self.unmount
+            self.on_pose(t, camera @ unmount)
         notes = self.poses.counters.notes
         for line in notes[self._notes_logged :]:
             self.node.get_logger().info(line)
         self._notes_logged = len(notes)
+
+    @property
+    def current_mount(self) -> np.ndarray:
+        """T_base_camera of the last pose: from TF where it has one, else the parameter."""
+        return self.poses.current_mount
 
     def status(self) -> dict[str, str]:
         c = self.poses.counters

@@ -26,7 +26,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PINS = ROOT / "test" / "colcon" / "requirements.txt"
 NODES = ["sim_robot", "fim_planner", "radiation_mapper", "mlem_imager", "camera_driver"]
-NODE_ARGS = {"radiation_mapper": ["-p", "snapshot_path:="]}
+NODE_ARGS = {"radiation_mapper": ["-p", "snapshot_path:=''"]}
 
 pytestmark = pytest.mark.long
 

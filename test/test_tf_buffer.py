@@ -68,6 +68,7 @@ def test_camera_poses_through_tf_use_map_to_odom_and_the_static_mount():
     poses.add_transform("base_link", "gamma_camera", 0.0, MOUNT, static=True)
     out = feed(poses, np.arange(0.0, 3.0, 0.05))
     assert len(out) == 60 and poses.counters.source == "tf"
+    np.testing.assert_allclose(poses.current_mount, MOUNT, atol=1e-12)  # TF's, not the param
     for t, pose in out:
         np.testing.assert_allclose(pose, MAP_ODOM @ base_in_odom(t) @ MOUNT, atol=1e-9)
 

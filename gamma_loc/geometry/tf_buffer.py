@@ -171,6 +171,7 @@ class CameraPoses:
         self._newest_input = -np.inf
         self._first_odometry = np.inf
         self._noted: set[str] = set()
+        self.current_mount = self.mount  # T_base_camera of the last pose: TF's, else ``mount``
 
     def add_transform(self, parent: str, child: str, t: float, transform, static=False) -> bool:
         ok = self.tf.add(parent, child, t, transform, static)
@@ -195,6 +196,13 @@ class CameraPoses:
             self._pending.append((float(t), frame, child))
 
     def _resolve(self, t: float, frame: str, child: str) -> np.ndarray | None:
+        pose = self._resolve_camera(t, frame, child)
+        if pose is not None:
+            mount, known = self.tf.lookup(child, self.camera_frame, [t])
+            self.current_mount = mount[0] if known[0] else self.mount
+        return pose
+
+    def _resolve_camera(self, t: float, frame: str, child: str) -> np.ndarray | None:
         if self.tf.can_transform(self.map_frame, self.camera_frame):
             pose, ok = self.tf.lookup(self.map_frame, self.camera_frame, [t])
             if ok[0]:

@@ -167,7 +167,9 @@ class FimPlanner(Node):
         on_image = lambda m: self._on_dwells(dwells.add_image(m))  # noqa: E731
         self.create_subscription(Image, "/gamma_camera/image", on_image, inbound)
         self.create_subscription(PointCloud2, "/radiation_map/estimates", self._on_table, latched)
-        self.poses = CameraPoseInput(self, "/odom", self._on_pose, self.mount, p["map_frame"])
+        self.poses = CameraPoseInput(
+            self, "/odom", self._on_pose, self.mount, p["map_frame"], true_base=True
+        )
         self.create_service(Trigger, "~/reset", self._on_reset)
         # Waiting for the map and publishing the state run on wall time: the latency they cover
         # is processing, which does not speed up with simulated time.
@@ -214,7 +216,8 @@ class FimPlanner(Node):
         self._tick()
 
     def _on_pose(self, _t: float, pose) -> None:
-        """T_map_base from /odom (+ TF: msg_adapters.tf)."""
+        """T_map_base from /odom (+ TF: msg_adapters.tf), with TF's mount where it has one."""
+        self.mount = self.poses.current_mount
         if self.base_pose is not None:
             self.odom_distance += float(np.linalg.norm(pose[:3, 3] - self.base_pose[:3, 3]))
         self.base_pose = pose
