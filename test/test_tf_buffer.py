@@ -34,9 +34,10 @@ def test_lookup_composes_the_chain_and_interpolates_between_samples():
 def test_lookup_beyond_the_tolerance_or_unconnected_is_not_known():
     tf = TransformBuffer(tolerance_s=0.3)
     tf.add("odom", "base_link", 0.0, base_in_odom(0.0))
-    tf.add("odom", "base_link", 1.0, base_in_odom(1.0))
-    _, ok = tf.lookup("odom", "base_link", [1.2, 1.5, -0.5])
-    assert ok.tolist() == [True, False, False]
+    tf.add("odom", "base_link", 5.0, base_in_odom(5.0))
+    # a long gap between samples still interpolates (as tf2: lost messages are no outage)
+    _, ok = tf.lookup("odom", "base_link", [2.5, 5.2, 5.5, -0.5])
+    assert ok.tolist() == [True, True, False, False]
     _, ok = tf.lookup("map", "base_link", [0.5])
     assert not ok[0] and not tf.can_transform("map", "base_link")
 

@@ -5,8 +5,9 @@ Every frame has one parent, as in tf2. A dynamic edge is a :class:`PoseBuffer` o
 ``T_parent_child`` samples (linear position, slerp rotation between samples); a static edge is
 one transform valid at all times. :meth:`TransformBuffer.lookup` composes the edges from one frame
 to another through their common ancestor, for whole arrays of times at once, and says for each
-time whether every dynamic edge on the way had a sample within ``tolerance_s`` (tf2 would refuse
-to extrapolate at all; a slow ``map -> odom`` publisher, 1-10 Hz, is held for ``tolerance_s``).
+time whether every dynamic edge on the way covers it: between two samples always (as tf2),
+beyond its newest or oldest one within ``tolerance_s`` (tf2 would refuse to extrapolate at all;
+a slow ``map -> odom`` publisher, 1-10 Hz, is held for ``tolerance_s``).
 
 :class:`CameraPoses` turns that into what the imaging and mapping cores consume: a stream of
 ``(t, T_map_camera)`` samples in time order, at the times of the robot's odometry, each resolved
@@ -98,7 +99,12 @@ class TransformBuffer:
         n = times.size
         if child in self._static:
             return np.repeat(self._static[child][None], n, axis=0), np.ones(n, dtype=bool)
-        pos, rot, ok = self._dynamic[child].at(times)
+        buf = self._dynamic[child]
+        pos, rot, _ = buf.at(times)
+        # as tf2: any time between two samples interpolates, however far apart they are (a
+        # loaded subscriber loses TF messages); beyond the ends only within the tolerance
+        t0, t1 = buf.span
+        ok = (times >= t0 - self.tolerance_s) & (times <= t1 + self.tolerance_s)
         out = np.repeat(np.eye(4)[None], n, axis=0)
         out[:, :3, :3], out[:, :3, 3] = rot, pos
         return out, ok
