@@ -74,6 +74,7 @@ def _starts(script: Path, env: dict[str, str], extra: list[str]) -> str:
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
+        cwd=script.parent,
     )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")))
@@ -130,6 +131,8 @@ def test_colcon_build_installs_the_ros2_run_layout_and_the_nodes_start(tmp_path)
     for node in NODES:
         _starts(prefix / "lib" / "gamma_loc" / node, run_env, NODE_ARGS.get(node, []))
     where = _run(
-        [str(colcon_py), "-c", "import gamma_loc, sys; print(gamma_loc.__file__)"], env=run_env
+        [str(colcon_py), "-c", "import gamma_loc; print(gamma_loc.__file__)"],
+        env=run_env,
+        cwd=tmp_path,  # not the checkout: `python -c` puts the working directory first
     )
     assert str(ws / "install") in where.stdout, where.stdout
