@@ -32,6 +32,12 @@ except ImportError:  # a venv set up without the interface build
     HAVE_TF = False
 
 TF_STATIC_DEPTH = 100  # tf2's static broadcaster: reliable, transient local
+# How far past its newest sample an edge is held, and how long an odometry stamp waits for TF
+# (both in the stamps' time). /tf and /odom are separate subscriptions: a node that is busy, or
+# runs on 10x simulated time, handles one behind the other. With 0.5 s / 1 s a TF demo at 10x on
+# a loaded machine dropped 4018 of 4901 poses (its mission failed); map -> odom moves slowly.
+HOLD_S = 5.0
+WAIT_S = 3.0
 
 
 def transform_to_matrix(tr: Transform) -> np.ndarray:
@@ -98,7 +104,7 @@ class CameraPoseInput:
         self.node, self.on_pose, self.true_base = node, on_pose, true_base
         self.mount = np.asarray(mount, dtype=np.float64)
         self.unmount = invert_pose(self.mount)
-        self.poses = CameraPoses(map_frame, camera_frame, self.mount)
+        self.poses = CameraPoses(map_frame, camera_frame, self.mount, HOLD_S, WAIT_S)
         self.bad_messages = 0
         self._notes_logged = 0
         node.create_subscription(Odometry, odom_topic, self._on_odom, 50)
