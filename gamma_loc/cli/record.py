@@ -71,7 +71,11 @@ def _store_config(session, recorder) -> list[str]:
     for pairs in SOURCES.values():
         for node, param in pairs:
             by_node.setdefault(node, []).append(param)
-    answers = {node: _node_parameters(session, node, names) for node, names in by_node.items()}
+    running = set(session.node.get_node_names())  # ask only nodes that are there: no waiting
+    answers = {
+        node: _node_parameters(session, node, names) if node in running else {}
+        for node, names in by_node.items()
+    }
     values, origin = {}, {}
     for key, pairs in SOURCES.items():
         for node, param in pairs:
