@@ -35,9 +35,10 @@ TF_STATIC_DEPTH = 100  # tf2's static broadcaster: reliable, transient local
 # How far past its newest sample an edge is held, and how long an odometry stamp waits for TF
 # (both in the stamps' time). /tf and /odom are separate subscriptions: a node that is busy, or
 # runs on 10x simulated time, handles one behind the other. With 0.5 s / 1 s a TF demo at 10x on
-# a loaded machine dropped 4018 of 4901 poses (its mission failed); map -> odom moves slowly.
+# a loaded machine dropped 4018 of 4901 poses (its mission failed), with 5 s / 3 s 1311 of 2028;
+# a pose that comes late is better than none, and map -> odom moves slowly.
 HOLD_S = 5.0
-WAIT_S = 3.0
+WAIT_S = 20.0
 
 
 def transform_to_matrix(tr: Transform) -> np.ndarray:
