@@ -14,7 +14,7 @@ from ros_harness import ConsoleProcess, run_cli, spin_until
 from gamma_loc.nodes.common import latched_qos
 from msg_adapters.bag_config import read_bag_config
 
-pytestmark = [pytest.mark.ros, pytest.mark.long]
+pytestmark = [pytest.mark.ros, pytest.mark.long, pytest.mark.timeout(1800)]
 
 SOURCES = "/radiation_map/sources"
 BOUNDS = [0.0, 0.0, 0.0, 5.0, 4.0, 3.0]

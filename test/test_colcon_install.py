@@ -28,7 +28,7 @@ PINS = ROOT / "test" / "colcon" / "requirements.txt"
 NODES = ["sim_robot", "fim_planner", "radiation_mapper", "mlem_imager", "camera_driver"]
 NODE_ARGS = {"radiation_mapper": ["-p", "snapshot_path:=''"]}
 
-pytestmark = pytest.mark.long
+pytestmark = [pytest.mark.long, pytest.mark.timeout(1800)]
 
 
 def _run(cmd, **kw) -> subprocess.CompletedProcess:
