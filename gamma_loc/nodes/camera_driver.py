@@ -250,7 +250,10 @@ class CameraDriver(Node):
 
     def _log_link_change(self, st: TransportStatus) -> None:
         for level, line in self.link_log.update(st, time.monotonic()):
-            (self.get_logger().info if level == "info" else self.get_logger().warning)(line)
+            if level == "info":  # two call sites: rclpy refuses two severities from one
+                self.get_logger().info(line)
+            else:
+                self.get_logger().warning(line)
 
     def _diagnostics(self) -> None:
         st = self.transport.status()
