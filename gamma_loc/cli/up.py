@@ -291,9 +291,13 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         nodes.append("sim_robot")
         if args.time_scale is not None:
             extra.insert(0, _sim_clock_spec(args))
+        mode_params["mlem_imager"]["publish_mount"] = True  # the scenario's mount: on /tf_static
     elif args.tcp is not None:
         host, port = args.tcp
         control = port - 1 if args.control_port is None else args.control_port
+        if control < 1 and args.control_port is None:  # never "none" without saying so
+            print(f"up: warning: --tcp port {port} has no port P-1 for the control port: "
+                  "none used (give --control-port P)", file=__import__("sys").stderr, flush=True)
         driver.update(transport="tcp", host=host, port=port, control_port=control)
     elif args.udp is not None:
         driver.update(transport="udp", udp_port=args.udp, udp_bind=args.udp_bind)
@@ -313,6 +317,11 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
         inputs = [t for t in ("/gamma_camera/events", "/odom") if t in in_bag]
         if not inputs:
             raise InputError(args.replay, "has neither /gamma_camera/events nor /odom")
+        inputs += [t for t in ("/tf", "/tf_static") if t in in_bag]  # the poses, the mount
+        from gamma_loc.cli.replay_config import replay_parameters
+
+        for node, values in replay_parameters(args.replay).items():
+            scenario_params.setdefault(node, {}).update(values)
         nodes.remove("camera_driver")
         if "/gamma_camera/events" not in in_bag:
             nodes.remove("mlem_imager")  # images come from the bag itself

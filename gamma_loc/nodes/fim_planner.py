@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
@@ -46,9 +45,8 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_from_message
 from msg_adapters.mission import STATE_STATUS_NAME, goal_message, state_message
 from msg_adapters.pointcloud import PointCloudError
-from msg_adapters.qos import sensor_qos
 from msg_adapters.stamps import to_sec
-from msg_adapters.transforms import odometry_to_matrix
+from msg_adapters.tf import CameraPoseInput
 
 __all__ = ["PARAMETERS", "STATE_STATUS_NAME", "TOPICS", "FimPlanner", "main"]
 
@@ -173,7 +171,9 @@ class FimPlanner(Node):
         on_image = lambda m: self._on_dwells(dwells.add_image(m))  # noqa: E731
         self.create_subscription(Image, "/gamma_camera/image", on_image, inbound)
         self.create_subscription(PointCloud2, "/radiation_map/estimates", self._on_table, latched)
-        self.create_subscription(Odometry, "/odom", self._on_odom, sensor_qos(50))
+        self.poses = CameraPoseInput(
+            self, "/odom", self._on_pose, self.mount, p["map_frame"], true_base=True
+        )
         self.create_service(Trigger, "~/reset", self._on_reset)
         # Waiting for the map and publishing the state run on wall time: the latency they cover
         # is processing, which does not speed up with simulated time.
@@ -219,11 +219,9 @@ class FimPlanner(Node):
         self.session.set_table(table, to_sec(msg.header.stamp), time.monotonic())
         self._tick()
 
-    def _on_odom(self, msg) -> None:
-        try:
-            pose = odometry_to_matrix(msg)
-        except ValueError:
-            return
+    def _on_pose(self, _t: float, pose) -> None:
+        """T_map_base from /odom (+ TF: msg_adapters.tf), with TF's mount where it has one."""
+        self.mount = self.poses.current_mount
         if self.base_pose is not None:
             self.odom_distance += float(np.linalg.norm(pose[:3, 3] - self.base_pose[:3, 3]))
         self.base_pose = pose

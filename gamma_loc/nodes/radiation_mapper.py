@@ -16,13 +16,13 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.geometry.boxes import bounds_error, boxes_error
 from gamma_loc.mapping.estimate import ESTIMATORS
 from gamma_loc.mapping.factory import MODES, make_mapper
@@ -42,9 +42,8 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
 from msg_adapters.map_policy import ThrottledVoxelPublisher, VoxelThrottle
-from msg_adapters.qos import sensor_qos
-from msg_adapters.stamps import from_sec, to_sec
-from msg_adapters.transforms import odometry_to_matrix
+from msg_adapters.stamps import from_sec
+from msg_adapters.tf import CameraPoseInput
 
 NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
@@ -184,7 +183,9 @@ class RadiationMapper(Node):
         if self.core.inputs == "events" or getattr(self.core, "takes_events", False):
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
-            self.create_subscription(Odometry, odom, self._on_odom, sensor_qos(50))
+            mount = pose_from_xyz_rpy(list(self.p["mlem3d_camera_mount"]))
+            frame = self.p["map_frame"]
+            self.poses = CameraPoseInput(self, odom, self.core.add_pose, mount, frame)
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
@@ -208,15 +209,6 @@ class RadiationMapper(Node):
             self._bad_message("events", err)
             return
         self.core.add_events(hits)
-
-    def _on_odom(self, msg) -> None:
-        try:
-            pose = odometry_to_matrix(msg)
-        except ValueError as err:
-            self._bad_message("odometry", err)
-            return
-        t = to_sec(msg.header.stamp)
-        self.core.add_pose(t if t > 0 else self.get_clock().now().nanoseconds * 1e-9, pose)
 
     def _bad_message(self, what: str, err: Exception) -> None:
         self.bad_messages += 1
