@@ -4,6 +4,7 @@ shutdown path (the final snapshot written on close, the thread ended)."""
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -199,9 +200,11 @@ def test_occupancy_core_reports_the_list_mode_fit_seeded_by_its_components(event
         make_mapper("occupancy", {**PARAMS, "estimator": "map"}),
     )
     _feed(fit, events)
-    for n in range(3):
-        fit.add_dwell(_dwell(n))
-        plain.add_dwell(_dwell(n))
+    for n, (t, _pose, _hits) in enumerate(events):
+        # the map's dwells at the stops' times: the fit takes the events inside them
+        dwell = dataclasses.replace(_dwell(n), start=t, end=t + 30.0)
+        fit.add_dwell(dwell)
+        plain.add_dwell(dwell)
     report = fit.update()
     plain.update()
     assert any(line.startswith("fit Cs-137:") for line in report.notes), report.notes

@@ -241,6 +241,23 @@ class OnlineMapper3D:
             cones, trajectory = self._window_cones(label), self.trajectory()
         return self._list_mode(label, cones, trajectory)
 
+    def data_within(self, label: str, windows: list[tuple[float, float]]) -> ListModeData | None:
+        """The events of ``label`` recorded inside the time ``windows`` (s) and the trajectory
+        over them only (None: no such event): the stop-and-dwell part of a mission."""
+        with self._lock:
+            cones = self._window_cones(label)
+            if not len(cones) or not windows:
+                return None
+            w = np.asarray(windows, dtype=np.float64).reshape(-1, 2)
+            inside = np.zeros(len(cones), dtype=bool)
+            for lo, hi in w:
+                inside |= (cones.time >= lo) & (cones.time <= hi)
+            if not inside.any():
+                return None
+            step = self.settings.trajectory_step_s
+            trajectory = Trajectory.from_buffer(self.poses, [tuple(r) for r in w], step)
+        return self._list_mode(label, cones.subset(inside), trajectory)
+
     @property
     def event_count(self) -> dict[str, int]:
         with self._lock:

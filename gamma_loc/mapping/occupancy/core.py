@@ -9,10 +9,13 @@ the sources are read off the maps per :class:`SourceSelection`. Snapshots are
 The estimate (``estimator = "fit"``, the default; :mod:`gamma_loc.mapping.estimate`): the core
 also takes the camera's list-mode events and poses (posed and turned into cones as the mlem3d
 core does, :class:`gamma_loc.mapping.mlem3d.online.OnlineMapper3D` serving as the event store),
-and after the dwells of an update it fits the sources to every event so far, seeded by the map's
-components; the table is the fit's rows (an isotope with no fit yet: its components). The events
-are not in the snapshot: after a restart the fit goes on from the events that come in, seeded by
-the restored map. ``estimator = "map"``: the paper's components only (events are refused).
+and after the dwells of an update it fits the sources to the events, seeded by the map's
+components; the table is the fit's rows (an isotope with no fitted source yet: its
+components). The fit takes the events inside the mapped dwells (``fit_events = "dwells"``, the
+default: the data the map itself rests on, the trajectory over the dwells only; ``"all"`` adds
+the events recorded while driving, posed from odometry). The events are not in the snapshot:
+after a restart the fit goes on from the events that come in, seeded by the restored map.
+``estimator = "map"``: the paper's components only (events are refused).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from gamma_loc.mapping.protocol import (
     UpdateReport,
     voxel_array,
 )
+from gamma_loc.system_model.data import ListModeData
 
 MAX_QUEUED_DWELLS = 256  # dwells wait milliseconds; more than this means updates have stalled
 
@@ -70,6 +74,8 @@ class OccupancySettings:
     sources: SourceSelection = field(default_factory=SourceSelection)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     fit_isotopes: tuple[str, ...] = ("Cs-137",)  # windows whose events are kept for the fit
+    fit_events: str = "dwells"  # 'dwells': events inside the mapped dwells only; 'all'
+
     camera_mount: tuple[float, ...] = (0.0,) * 6  # base_link -> gamma_camera (odometry poses)
 
     @classmethod
@@ -175,8 +181,14 @@ class OccupancyMapper:
         """The list-mode fit of every window with events, seeded by its map's components."""
         assert self.events is not None
         s = self.settings.sources
-        for label, data in self.events.snapshot_data().items():
+        for label, everything in self.events.snapshot_data().items():
             t0 = time.perf_counter()
+            data: ListModeData | None = everything
+            if self.settings.fit_events == "dwells":
+                keys = self.rmap[label].dwell_keys if label in self.rmap else []
+                data = self.events.data_within(label, [(k[1], k[2]) for k in keys])
+            if data is None or data.live_s <= 0:
+                continue
             comps = [
                 c
                 for c in self.rmap.sources(s.threshold, s.relative, s.min_voxels, None)
