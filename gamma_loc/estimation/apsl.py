@@ -53,7 +53,7 @@ class FitConfig:
     max_scan_events: int = 5000  # the additive step's scan uses at most this many events
     # a source within satellite_radius_m of one with satellite_ratio x its expected counts is a
     # satellite (the strong source's model error, not a source): refused (0 disables)
-    satellite_radius_m: float = 1.0
+    satellite_radius_m: float = 5.0
     satellite_ratio: float = 8.0
 
     def __post_init__(self) -> None:

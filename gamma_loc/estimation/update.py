@@ -19,7 +19,10 @@ when a caller has no seed). Three stages:
    ``seed_merge_m`` from the model's sources is tested by one pass over the subset (the
    additive step's gain, :mod:`gamma_loc.estimation.scan`); those that could pay for their
    parameters join, at most ``max_sources`` in all, and the model is refined and pruned again.
-   This is where K is chosen.
+   Last, discovery: one additive scan of a coarse grid (``discover_spacing_m``, on at most
+   ``discover_events`` events) for a source no seed showed (the occupancy map merges a weak
+   source into a strong one of the same isotope); its best point joins if it could pay for
+   its parameters, and the model is refined and pruned once more. This is where K is chosen.
 2. **Polish, on all events**: at most ``polish_steps`` damped Fisher-scoring steps (one pass
    over the events each: score, sample Fisher information, log-likelihood), so the estimate
    has the precision of all the data, not of the subset. Limit: a source at the height of a
@@ -48,7 +51,7 @@ from gamma_loc.estimation.apsl import (
     _significant,
 )
 from gamma_loc.estimation.likelihood import fit_activities, gram
-from gamma_loc.estimation.scan import scan_gain
+from gamma_loc.estimation.scan import grid_points, scan_gain
 from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.data import ListModeData
@@ -63,6 +66,11 @@ class UpdateConfig:
     search_steps: int = 12  # stage 1's Fisher-scoring passes over the subset, per model
     polish_steps: int = 2  # stage 2's Fisher-scoring passes over all events
     seed_merge_m: float = 0.3  # a seed this close to a source of the model is that source
+    # discovery: one additive scan of a coarse grid over the bounds per update (a source the
+    # map merged into another, or never showed); 0 disables
+    discover_spacing_m: float = 1.0
+    discover_events: int = 3000  # ... on at most this many events
+    discover_rounds: int = 2  # ... sources added this way per update, at most
 
     def __post_init__(self) -> None:
         if self.max_fit_events < 0 or min(self.polish_steps, self.search_steps) < 0:
@@ -201,6 +209,23 @@ def _search(sub: ListModeData, init, lo, hi, cfg: FitConfig, off_path, steps: in
     return np.zeros((0, 3)), np.zeros(0), b0, crit
 
 
+def _discover(sub, pos, a, b, lo, hi, cfg: FitConfig, ucfg: UpdateConfig, off_path, n_all):
+    """The grid point (on ``discover_spacing_m``, off the path, away from the model's sources)
+    where one more source would gain the most, if that could pay for its parameters."""
+    grid = grid_points(np.stack([lo, hi]), ucfg.discover_spacing_m)
+    grid = grid[off_path(grid)]
+    if len(pos):
+        grid = grid[_min_distance(grid, pos) >= cfg.pick_separation_m]
+    if not len(grid):
+        return None
+    scan = stratified_subset(sub, ucfg.discover_events)
+    lam = scan.beta * b + (scan.values(pos) @ a if len(pos) else 0.0)
+    gain, _ = scan_gain(scan, grid, lam)
+    j = int(np.argmax(gain))
+    need = 2.0 * cfg.penalty(n_all) * scan.n / n_all
+    return grid[j] if gain[j] > need else None
+
+
 def fit_update(
     data: ListModeData,
     bounds: np.ndarray,
@@ -244,6 +269,18 @@ def fit_update(
         if len(picked):
             init = np.concatenate([pos, picked[:room]])
             pos, a, b, crit = _search(sub, init, lo, hi, cfg, off_path, steps, n_all)
+    for _ in range(ucfg.discover_rounds if ucfg.discover_spacing_m > 0 else 0):
+        if len(pos) >= cfg.max_sources:
+            break
+        found = _discover(sub, pos, a, b, lo, hi, cfg, ucfg, off_path, n_all)
+        if found is None:
+            break
+        k_before = len(pos)
+        pos, a, b, crit = _search(
+            sub, np.vstack([pos, found]), lo, hi, cfg, off_path, steps, n_all
+        )
+        if len(pos) <= k_before:
+            break
     info = None
     if len(pos):  # the subset's activities and background are in the same units (Bq, 1/s)
         pos, a, b, ll, info = scoring(data, pos, a, b, lo, hi, ucfg.polish_steps)

@@ -37,6 +37,7 @@ from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
+from gamma_loc.mapping.occupancy.grid import dwell_key
 from gamma_loc.mapping.occupancy.persistence import load_snapshot, save_snapshot
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.protocol import (
@@ -133,6 +134,7 @@ class OccupancyMapper:
         self.takes_events = fits  # the node subscribes to events and odometry too
         self.events = self.settings.event_store() if fits else None
         self.fitter = SourceFitter(self.rmap.bounds, self.settings.estimator)
+        self._imaged: dict[tuple, int] = {}  # (isotope, dwell key) -> the imager's cones
 
     # --- inputs ---
 
@@ -184,9 +186,13 @@ class OccupancyMapper:
         for label, everything in self.events.snapshot_data().items():
             t0 = time.perf_counter()
             data: ListModeData | None = everything
+            used = "all events"
             if self.settings.fit_events == "dwells":
                 keys = self.rmap[label].dwell_keys if label in self.rmap else []
-                data = self.events.data_within(label, [(k[1], k[2]) for k in keys])
+                windows = [(k[1], k[2]) for k in keys]
+                expected = [self._imaged.get((label, k), 0) for k in keys]
+                data, n_used = self.events.data_within(label, windows, expected)
+                used = f"{n_used} of {len(keys)} dwells"
             if data is None or data.live_s <= 0:
                 continue
             comps = [
@@ -199,7 +205,7 @@ class OccupancyMapper:
                 continue
             res = self.fitter.fit(data, seeds, label)
             report.notes.append(
-                f"fit {label}: {data.n} cones, {res.k} source(s), "
+                f"fit {label}: {data.n} cones ({used}), {res.k} source(s), "
                 f"{(time.perf_counter() - t0):.2f} s"
             )
 
@@ -214,6 +220,7 @@ class OccupancyMapper:
             report.notes.append(f"dwell {rep.dwell_id} {rep.isotope} already in the map; ignored")
             return
         report.changed = True
+        self._imaged[(dwell.isotope, dwell_key(dwell))] = dwell.imaged_events
         report.notes.append(
             f"dwell {rep.dwell_id} {rep.isotope} applied: counts {rep.counts}, "
             f"{rep.duration:.1f} s, alpha_c {rep.alpha_c:.3f}, alpha_t {rep.alpha_t:.3f}, "
@@ -288,6 +295,7 @@ class OccupancyMapper:
             self.rmap = self.settings.new_map()
             self._queue.clear()
             self.fitter.reset()
+            self._imaged.clear()
             if self.events is not None:
                 self.events.reset()
             self._unsaved = True
