@@ -12,7 +12,10 @@ import pytest
 from helpers.mapper_inputs import MLEM3D_PARAMS, camera_stops, sharp_dwell
 
 from gamma_loc.estimation.table import SourceEstimate, spread_of
+from gamma_loc.imaging.cones import build_cones
+from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.dwell import DwellImage
+from gamma_loc.imaging.pipeline import resolve_window
 from gamma_loc.mapping.factory import MODES, make_mapper, mapper_settings
 from gamma_loc.mapping.mlem3d.online import OnlineSettings
 from gamma_loc.mapping.occupancy.core import OccupancySettings
@@ -200,14 +203,21 @@ def test_occupancy_core_reports_the_list_mode_fit_seeded_by_its_components(event
         make_mapper("occupancy", {**PARAMS, "estimator": "map"}),
     )
     _feed(fit, events)
-    for n, (t, _pose, _hits) in enumerate(events):
+    window = resolve_window("Cs-137", ImagingConfig())
+    for n, (t, _pose, hits) in enumerate(events):
         # the map's dwells at the stops' times: the fit takes the events inside them
-        dwell = dataclasses.replace(_dwell(n), start=t, end=t + 30.0)
+        cones = len(build_cones(hits, window, ImagingConfig())[0])
+        dwell = dataclasses.replace(_dwell(n), start=t, end=t + 30.0, imaged_events=cones)
         fit.add_dwell(dwell)
         plain.add_dwell(dwell)
+    # a dwell whose events never came: left out of the fit (its live time would bias it)
+    lost = dataclasses.replace(_dwell(3), start=events[-1][0] + 40.0, end=events[-1][0] + 70.0)
+    fit.add_dwell(lost)
     report = fit.update()
     plain.update()
-    assert any(line.startswith("fit Cs-137:") for line in report.notes), report.notes
+    assert any(
+        line.startswith("fit Cs-137:") and "(3 of 4 dwells)" in line for line in report.notes
+    ), report.notes
     (row,) = fit.estimates()
     assert np.isfinite(row.activity_uci) and row.activity_sigma_uci < 0.3 * row.activity_uci
     assert row.spread_m == pytest.approx(spread_of(row.covariance)) and 0 < row.spread_m < 0.1
