@@ -67,8 +67,9 @@ class UpdateConfig:
     polish_steps: int = 2  # stage 2's Fisher-scoring passes over all events
     seed_merge_m: float = 0.3  # a seed this close to a source of the model is that source
     # discovery: one additive scan of a coarse grid over the bounds per update (a source the
-    # map merged into another, or never showed); 0 disables
-    discover_spacing_m: float = 1.0
+    # map merged into another, or never showed); 0 (the default: a mission's updates rest on
+    # the map's seeds and stay cheap) disables; Table I's final fit uses 1.0
+    discover_spacing_m: float = 0.0
     discover_events: int = 3000  # ... on at most this many events
     discover_rounds: int = 2  # ... sources added this way per update, at most
 

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from gamma_loc.baseline.calibration import calibrate_count_model
 from gamma_loc.baseline.count_model import CountModel
 from gamma_loc.baseline.particle_filter import CountParticleFilter, FilterConfig
+from gamma_loc.estimation.update import UpdateConfig
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope, mean_error
 from gamma_loc.eval.scenarios import PassiveTest, load_passive_test
@@ -60,6 +61,9 @@ PAPER_PATHS = {"1-SM": "Straight (6)", "2-SM": "Straight (6)", "3-SM": "Lawnmowe
 # node's rule is scored too, as ``error_m_node_rule``).
 TABLE1_EXTRACTION = ExtractionSettings(threshold_of_max=0.5)
 NODE_EXTRACTION = ExtractionSettings()
+# Table I fits once, at the end: with a discovery scan (a weak Cs-137 of 4-LG that the map
+# merges into the strong one is found by it, not by the map's components)
+TABLE1_ESTIMATOR = EstimatorSettings(update=UpdateConfig(discover_spacing_m=1.0))
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,8 @@ def _known_scene_fit(sensor: MappingSensor, test: PassiveTest, iso: str, compone
     store = sensor.listmode[iso]
     if not store.n or not components:
         return []
-    fitter = SourceFitter(test.bounds, EstimatorSettings(obstacles=tuple(test.world.obstacles)))
+    known = replace(TABLE1_ESTIMATOR, obstacles=tuple(test.world.obstacles))
+    fitter = SourceFitter(test.bounds, known)
     seeds = np.array([c.position for c in components]).reshape(-1, 3)
     fitter.fit(store.data(), seeds, iso)
     return fitter.estimates(iso)
@@ -126,7 +131,14 @@ def run_passive_trial(task: PassiveTask) -> dict:
     cam_rng = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 0))
     pf_rng = np.random.default_rng(seed_sequence(s.seed, key, task.trial, 1))
     sensor = MappingSensor(
-        test.world, test.bounds, test.isotopes, cam_rng, s.voxel_m, s.imaging, s.extraction
+        test.world,
+        test.bounds,
+        test.isotopes,
+        cam_rng,
+        s.voxel_m,
+        s.imaging,
+        s.extraction,
+        TABLE1_ESTIMATOR,
     )
     filters = {}
     for iso in test.isotopes:
