@@ -9,10 +9,13 @@ the sources are read off the maps per :class:`SourceSelection`. Snapshots are
 The estimate (``estimator = "fit"``, the default; :mod:`gamma_loc.mapping.estimate`): the core
 also takes the camera's list-mode events and poses (posed and turned into cones as the mlem3d
 core does, :class:`gamma_loc.mapping.mlem3d.online.OnlineMapper3D` serving as the event store),
-and after the dwells of an update it fits the sources to every event so far, seeded by the map's
-components; the table is the fit's rows (an isotope with no fit yet: its components). The events
-are not in the snapshot: after a restart the fit goes on from the events that come in, seeded by
-the restored map. ``estimator = "map"``: the paper's components only (events are refused).
+and after the dwells of an update it fits the sources to the events, seeded by the map's
+components; the table is the fit's rows (an isotope with no fitted source yet: its
+components). The fit takes the events inside the mapped dwells (``fit_events = "dwells"``, the
+default: the data the map itself rests on, the trajectory over the dwells only; ``"all"`` adds
+the events recorded while driving, posed from odometry). The events are not in the snapshot:
+after a restart the fit goes on from the events that come in, seeded by the restored map.
+``estimator = "map"``: the paper's components only (events are refused).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
 from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
+from gamma_loc.mapping.occupancy.grid import dwell_key
 from gamma_loc.mapping.occupancy.persistence import load_snapshot, save_snapshot
 from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
 from gamma_loc.mapping.protocol import (
@@ -44,6 +48,7 @@ from gamma_loc.mapping.protocol import (
     UpdateReport,
     voxel_array,
 )
+from gamma_loc.system_model.data import ListModeData
 
 MAX_QUEUED_DWELLS = 256  # dwells wait milliseconds; more than this means updates have stalled
 
@@ -71,6 +76,8 @@ class OccupancySettings:
     sources: SourceSelection = field(default_factory=SourceSelection)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     fit_isotopes: tuple[str, ...] = ("Cs-137",)  # windows whose events are kept for the fit
+    fit_events: str = "dwells"  # 'dwells': events inside the mapped dwells only; 'all'
+
     camera_mount: tuple[float, ...] = (0.0,) * 6  # base_link -> gamma_camera (odometry poses)
 
     @classmethod
@@ -128,6 +135,7 @@ class OccupancyMapper:
         self.takes_events = fits  # the node subscribes to events and odometry too
         self.events = self.settings.event_store() if fits else None
         self.fitter = SourceFitter(self.rmap.bounds, self.settings.estimator)
+        self._imaged: dict[tuple, int] = {}  # (isotope, dwell key) -> the imager's cones
 
     # --- inputs ---
 
@@ -176,8 +184,18 @@ class OccupancyMapper:
         """The list-mode fit of every window with events, seeded by its map's components."""
         assert self.events is not None
         s = self.settings.sources
-        for label, data in self.events.snapshot_data().items():
+        for label, everything in self.events.snapshot_data().items():
             t0 = time.perf_counter()
+            data: ListModeData | None = everything
+            used = "all events"
+            if self.settings.fit_events == "dwells":
+                keys = self.rmap[label].dwell_keys if label in self.rmap else []
+                windows = [(k[1], k[2]) for k in keys]
+                expected = [self._imaged.get((label, k), 0) for k in keys]
+                data, n_used = self.events.data_within(label, windows, expected)
+                used = f"{n_used} of {len(keys)} dwells"
+            if data is None or data.live_s <= 0:
+                continue
             comps = [
                 c
                 for c in self.rmap.sources(s.threshold, s.relative, s.min_voxels, None)
@@ -188,7 +206,7 @@ class OccupancyMapper:
                 continue
             res = self.fitter.fit(data, seeds, label)
             report.notes.append(
-                f"fit {label}: {data.n} cones, {res.k} source(s), "
+                f"fit {label}: {data.n} cones ({used}), {res.k} source(s), "
                 f"{(time.perf_counter() - t0):.2f} s"
             )
 
@@ -203,6 +221,7 @@ class OccupancyMapper:
             report.notes.append(f"dwell {rep.dwell_id} {rep.isotope} already in the map; ignored")
             return
         report.changed = True
+        self._imaged[(dwell.isotope, dwell_key(dwell))] = dwell.imaged_events
         report.notes.append(
             f"dwell {rep.dwell_id} {rep.isotope} applied: counts {rep.counts}, "
             f"{rep.duration:.1f} s, alpha_c {rep.alpha_c:.3f}, alpha_t {rep.alpha_t:.3f}, "
@@ -277,6 +296,7 @@ class OccupancyMapper:
             self.rmap = self.settings.new_map()
             self._queue.clear()
             self.fitter.reset()
+            self._imaged.clear()
             if self.events is not None:
                 self.events.reset()
             self._unsaved = True
