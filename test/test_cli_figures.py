@@ -94,3 +94,19 @@ def test_peak_labels_face_the_middle():
     assert dx < 0 and ha == "right" and dy < 0 and va == "top"
     (dx, dy), ha, va = _label_offset(-175.0, -85.0)
     assert dx > 0 and ha == "left" and dy > 0 and va == "bottom"
+
+
+def test_empty_map_still_writes_a_ply(tmp_path):
+    """A map with no voxel above the threshold (a mission stopped early): open3d refuses to
+    write an empty cloud, which made ``demo`` fail at its very end; the file must still exist
+    and read back as zero points with the same properties."""
+    import open3d as o3d
+
+    from gamma_loc.mapping.export import write_ply
+    from gamma_loc.mapping.occupancy.radiation_map import RadiationMap
+
+    rmap = RadiationMap(np.array(BOUNDS), 0.5)
+    path = tmp_path / "map.ply"
+    assert write_ply(rmap, path, threshold=0.99) == 0
+    assert len(o3d.t.io.read_point_cloud(str(path)).point.positions) == 0
+    assert b"property float probability" in path.read_bytes()

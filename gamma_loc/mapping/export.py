@@ -32,6 +32,13 @@ def isotope_colour(isotope: str) -> tuple[float, float, float]:
     return colorsys.hsv_to_rgb(hue, 0.7, 0.9)
 
 
+_EMPTY_PLY_HEADER = (
+    "ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
+    "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"
+    "property float probability\nend_header\n"
+)
+
+
 def write_ply(rmap: RadiationMap, path: str | Path, threshold: float = 0.5) -> int:
     """Voxels with m_p >= threshold as a binary PLY point cloud; returns the count.
 
@@ -45,6 +52,9 @@ def write_ply(rmap: RadiationMap, path: str | Path, threshold: float = 0.5) -> i
     pts, values = rmap.voxels(threshold)
     values = np.asarray(values, dtype=np.float32).reshape(-1, 1)
     colours = colormaps["viridis"](np.clip(values[:, 0], 0.0, 1.0))[:, :3]
+    if len(pts) == 0:  # open3d refuses an empty cloud; an empty map is still a valid PLY
+        Path(path).write_text(_EMPTY_PLY_HEADER)
+        return 0
     cloud = o3d.t.geometry.PointCloud()
     cloud.point.positions = o3d.core.Tensor(np.asarray(pts, dtype=np.float32).reshape(-1, 3))
     rgb = np.round(np.asarray(colours).reshape(-1, 3) * 255).astype(np.uint8)
