@@ -30,7 +30,7 @@ from ros_harness import ros_env, run_cli
 
 from msg_adapters.bag import read_messages, read_raw
 
-pytestmark = [pytest.mark.long, pytest.mark.ros]
+pytestmark = [pytest.mark.long, pytest.mark.ros, pytest.mark.timeout(1800)]  # 8 missions
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = Path(__file__).parent / "netrig_mission.py"

@@ -87,7 +87,7 @@ PARAMETERS = [
         "'occupancy' (the paper: Algorithm 1 on the imager's dwell images) or 'mlem3d' (joint 3D "
         "list-mode MLEM of all events + point-source fits with covariances; docs/beyond.md)",
         choices=MODES),
-    _ro("estimator", "fit", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
+    _ro("estimator", "map", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
         "occupancy then also takes events and odometry) or 'map' (components)",
         choices=ESTIMATORS),
     ParamSpec("fit_obstacles", [0.0] * 0, "occupancy fit: known concrete boxes in the model "

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 ALPHA_MODES = ("moving_average", "listing", "counts")
-DEFAULT_ALPHA_MODE = "counts"  # docs/mapping.md: chosen on paired active and passive runs
+DEFAULT_ALPHA_MODE = "moving_average"  # docs/mapping.md: chosen on paired active and passive runs
 
 
 @dataclass(frozen=True)
