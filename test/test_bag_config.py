@@ -28,7 +28,9 @@ def _config(bag) -> None:
         make_pose([0.0, 0.0, MOUNT_Z]), "base_link", "gamma_camera", from_sec(0.0)
     )
     bag.write("/tf_static", tf_message([mount]), int(T0 * 1e9))
-    values = {"bounds": BOUNDS, "voxel_size": 0.2, "isotopes": ["Cs-137", "Co-60"],
+    # 0.15 m: not the default 0.1 m, so the test sees the config used; at 0.2 m the four 60 s
+    # dwells' Cs-137 component stayed below the 0.5 source threshold (measured on this tree)
+    values = {"bounds": BOUNDS, "voxel_size": 0.15, "isotopes": ["Cs-137", "Co-60"],
               "camera_mount": [0.0, 0.0, 9.0, 0.0, 0.0, 0.0]}  # fmt: skip
     bag.write(CONFIG_TOPIC, config_message(values, {"bounds": "/radiation_mapper bounds"}),
               int(T0 * 1e9))  # fmt: skip
@@ -59,7 +61,7 @@ def test_map_uses_the_bags_config_with_no_flag(tmp_path):
     assert "bag config: bounds" in res.stderr and "defaults used" not in res.stderr
     summary = json.loads(res.stdout)
     assert np.ravel(summary["bounds"]).tolist() == pytest.approx(BOUNDS, abs=1e-9)
-    assert summary["voxel"] == pytest.approx(0.2)
+    assert summary["voxel"] == pytest.approx(0.15)
     assert summary["isotopes"] == ["Cs-137", "Co-60"]
     for d in summary["dwell_list"]:
         assert d["z"] == pytest.approx(0.2 + MOUNT_Z, abs=1e-6)  # the mount, not z 0.2
