@@ -48,7 +48,10 @@ def test_short_demo_localizes_the_source_through_the_real_processes(tmp_path):
     ):
         assert topic in names, names
     goals = list(read_messages(out / "run.mcap", ["/goal_pose"]))
-    assert len(goals) == summary["waypoints"] - 1  # one goal between each two dwells
+    # One goal between each two waypoints, but for the start: when the first dwell's image comes
+    # late (a cold cache on a fresh clone: 6.5 s to image it), the camera's next dwell at the
+    # start counts as a waypoint too, before the first goal.
+    assert summary["waypoints"] - 2 <= len(goals) <= summary["waypoints"] - 1
     t_log = np.array([t_ns for _, _, t_ns in goals]) * 1e-9
     # Logged on the simulated clock (it starts at 10 s), not the wall clock (~1.7e9 s).
     assert np.all(t_log > 10.0) and t_log.max() <= 10.0 + summary["sim_s"] + 1.0
