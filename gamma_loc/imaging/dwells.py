@@ -28,6 +28,7 @@ import numpy as np
 
 from gamma_loc.geometry import matrix_to_quaternion
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.neighbours import merge_side_neighbours
 from gamma_loc.imaging.selection import EnergyWindow, valid_events
 from gamma_loc.listmode import concat, empty_hits, event_slices
 
@@ -88,12 +89,16 @@ def _n_events(hits: np.ndarray) -> int:
 def imageable_flags(
     hits: np.ndarray, windows: list[EnergyWindow] | None, imaging: ImagingConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(event start index, counts towards min_cones) per event: valid, >= 2 interactions and
-    the total energy in one of ``windows`` (any window if None)."""
+    """(event start index, counts towards min_cones) per event: valid, >= 2 interactions (after
+    the side-neighbour merge that cone building applies) and the total energy in one of
+    ``windows`` (any window if None)."""
     starts, counts = event_slices(hits)
     if hits.size == 0:
         return starts, np.zeros(0, dtype=bool)
     ok, _ = valid_events(hits, imaging)
+    if imaging.neighbour_merge_dz_m > 0:  # count interactions as the cones will see them
+        pitch, dz = imaging.pixel_pitch_m, imaging.neighbour_merge_dz_m
+        counts = event_slices(merge_side_neighbours(hits, pitch, dz)[0])[1]
     ok &= counts >= 2
     if windows is not None:
         e = np.add.reduceat(hits["energy"], starts)
