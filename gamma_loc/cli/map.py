@@ -210,9 +210,10 @@ MAP_DEFAULTS = {
 }
 
 
-def _apply_bag_config(args) -> None:
+def _apply_bag_config(args) -> list[str]:
     """Options not given on the command line come from the bag's config, else the defaults;
-    says on stderr which (msg_adapters.bag_config)."""
+    returns the lines that say which (msg_adapters.bag_config), for stderr once the bag has
+    been read: a bad bag's error stays one line."""
     from msg_adapters.bag import BagError
     from msg_adapters.bag_config import describe, read_bag_config
 
@@ -230,8 +231,6 @@ def _apply_bag_config(args) -> None:
         cfg.values.pop(key, None)
         cfg.origin.pop(key, None)
     lines = describe(cfg, MAP_DEFAULTS, skip=[k for k, g in given.items() if g])
-    for line in problems + lines:
-        print(f"{args.bag}: {line}", file=sys.stderr)
     if args.camera_mount is None:
         args.camera_mount = cfg.get("camera_mount")
     if args.bounds is None:
@@ -241,6 +240,7 @@ def _apply_bag_config(args) -> None:
     if args.isotopes is None:
         iso = cfg.get("isotopes")
         args.isotopes = ",".join(iso) if iso else "auto"
+    return [f"{args.bag}: {line}" for line in problems + lines]
 
 
 def _named_isotopes(spec: str) -> list[str] | None:
@@ -285,9 +285,10 @@ def run(args: argparse.Namespace) -> int:
     from gamma_loc.mapping.occupancy.offline import map_dwells
     from gamma_loc.mapping.protocol import SourceSelection
 
-    _apply_bag_config(args)
+    config_lines = _apply_bag_config(args)
     named = _named_isotopes(args.isotopes)
     dwells, trajectory, stats = _read_bag(args)
+    print("\n".join(config_lines), file=sys.stderr)  # the bag is readable: what it was read with
     bag = Path(args.bag)
     if not dwells:
         raise InputError(bag, f"no dwell found: {args.odom_topic} never stood still long enough")
