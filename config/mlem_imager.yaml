@@ -33,5 +33,7 @@ mlem_imager:
     image_topic: /gamma_camera/image
     dwell_topic: /gamma_camera/dwell
     camera_frame: gamma_camera
+    base_frame: base_link        # the mount hangs from it
+    publish_mount: false         # own the mount: latch it on /tf_static (up --sim sets true)
     map_frame: map
     diagnostics_period: 1.0

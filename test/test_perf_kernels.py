@@ -66,7 +66,8 @@ def test_vector_rows_reconstruct_the_scalar_image(hits_and_poses, klein_nishina)
     assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
     assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
     assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-4)
-    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-6)
+    trace = np.asarray(ref.log_likelihood)  # it crosses zero: relative to its scale
+    assert np.allclose(ours.log_likelihood, trace, rtol=1e-6, atol=1e-6 * np.abs(trace).max())
 
 
 def test_kernel_name_is_checked():

@@ -32,7 +32,11 @@ REFERENCE = Path(__file__).resolve().parent / "data" / "system_model_reference.n
 SOURCE = np.array([1.5, 0.8, 0.6])
 BOUNDS = np.array([[-1.0, -1.0, -0.5], [3.0, 3.0, 1.5]])
 RESPONSE = ResponseModel("Cs-137", (2.28e-5, 5.47e-6, -3.27e-6, 1.30e-6), 0.0093, 661.657, 0.85)
-MLEM = Mlem3dConfig(coarse_voxel_m=0.5, levels=2, coarse_iterations=6, fine_iterations=4)
+# The scalar rows: the stored values predate the vectorised rows, which agree to ~1e-5
+# (test_perf_kernels), not to this test's 1e-12.
+MLEM = Mlem3dConfig(
+    coarse_voxel_m=0.5, levels=2, coarse_iterations=6, fine_iterations=4, kernel="scalar"
+)
 
 
 def _make_inputs(n: int = 400, seed: int = 7) -> dict[str, np.ndarray]:
