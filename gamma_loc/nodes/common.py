@@ -253,6 +253,10 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        if rclpy.ok():  # while running: a real error
+            raise
+        # raised by rclpy inside a callback while a signal shut its context down: a stop
     except ParameterRejected as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
