@@ -288,7 +288,8 @@ def run(args: argparse.Namespace) -> int:
     config_lines = _apply_bag_config(args)
     named = _named_isotopes(args.isotopes)
     dwells, trajectory, stats = _read_bag(args)
-    print("\n".join(config_lines), file=sys.stderr)  # the bag is readable: what it was read with
+    for line in config_lines:  # the bag is readable: say what it was read with
+        print(line, file=sys.stderr)
     bag = Path(args.bag)
     if not dwells:
         raise InputError(bag, f"no dwell found: {args.odom_topic} never stood still long enough")
