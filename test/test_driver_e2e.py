@@ -205,11 +205,14 @@ def test_tcp_server_killed_and_restarted(ros_node, scenario, tmp_path):
             # The new camera's clock restarted at zero; stamps are still ROS time: the driver
             # re-anchors once it publishes the new camera's first batch (batches of the killed
             # camera may still be in its queue when the new link is up: wait for the anchor).
+            # The new camera's Monte Carlo may take tens of seconds to start under load, while
+            # the old camera's queued batches already satisfy the wait above.
             assert listener.spin(
-                lambda: listener.diags[-1][1] == 0
-                and listener.diags[-1][2]["generation"] == "2"
-                and int(listener.diags[-1][2]["clock_anchors"]) >= 2,
-                30,
+                lambda: any(
+                    d[1] == 0 and d[2]["generation"] == "2" and int(d[2]["clock_anchors"]) >= 2
+                    for d in listener.diags
+                ),
+                120,
             ), drv.output()
         assert abs(listener.clouds[-1][0] - time.time()) < 30.0
 
@@ -286,13 +289,15 @@ def test_sim_time_and_odometry(ros_node, scenario, tmp_path):
             t_switch = odom_state["switch_at"] = sim_t["t"] + 6.0
             served = run_stream(listener, sim, served_path)
     received = listener.hits()
-    # On sim time the node clock only moves in /clock steps (0.25 s here): the offset may
-    # settle a few steps off when the /clock publisher is starved (0.74 s seen at load 6-7).
-    # A wrong time base (camera ticks, wall time) is off by orders of magnitude more.
-    assert_same_hits(received, served, stamp_spread=1.5)
-    # Camera ticks are /clock time, and so are the driver's stamps.
+    # Camera ticks and driver stamps are both /clock time, but each process sees /clock when it
+    # is scheduled: at 5x a process that lags 0.5 s of wall time is 2.5 s of sim time behind, so
+    # the driver's offset (lowered as smaller latencies show up) moved by 0.74, 1.50 and 2.61 s
+    # under load. A wrong time base is off by orders of magnitude more: wall time by ~1.8e9 s,
+    # camera ticks since start-up by the ~1000 s the clock starts at.
+    slack = 5.0
+    assert_same_hits(received, served, stamp_spread=slack)
     assert served["t"].min() >= 1000.0 and served["t"].max() <= sim_t["t"]
-    assert np.abs(received["t"] - served["t"]).max() < 1.0
+    assert np.abs(received["t"] - served["t"]).max() < slack
     # The served events follow /odom: near the source the rate is far above the far rate.
     starts, _ = event_slices(served)
     ev_t = served["t"][starts]

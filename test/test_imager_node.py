@@ -158,6 +158,13 @@ def _last_values(diags) -> dict[str, str]:
     return {}
 
 
+def _imager_message(arr) -> str | None:
+    for st in arr.status:
+        if st.name.endswith("mlem_imager"):
+            return st.message
+    return None
+
+
 def _garbage_seen(arr) -> bool:
     for st in arr.status:
         if st.name.endswith("mlem_imager"):
@@ -204,17 +211,38 @@ def test_motion_free_images_a_turning_robot_slice_by_slice(ros_node):
     )  # fmt: skip
     pub_events = ros_node.create_publisher(PointCloud2, "/gamma_camera/events", reliable_qos(100))
     pub_odom = ros_node.create_publisher(Odometry, "/odom", 50)
+    diags: list = []
+    ros_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     with ConsoleProcess("mlem_imager", args) as node:
         assert node.wait_for_output("free-moving: slices of 6.0 s", timeout=60), node.output()
         assert spin_until(ros_node, lambda: pub_events.get_subscription_count() > 0, 20)
         assert spin_until(ros_node, lambda: pub_odom.get_subscription_count() > 0, 20)
+        # Odometry is best effort (sensor QoS): samples published before the subscription has
+        # matched this writer are lost, and slices start at the first one received. Repeat the
+        # first sample (later copies are refused as not newer) until the imager is slicing.
+        def slicing() -> bool:
+            pub_odom.publish(matrix_to_odometry(base(T0), stamp=from_sec(T0)))
+            return any(_imager_message(a) == "slicing" for a in diags)
+
+        assert spin_until(ros_node, slicing, timeout=60), node.output()
         for k, t in enumerate(np.arange(T0, T0 + 25.0, 0.05)):
             pub_odom.publish(matrix_to_odometry(base(t), stamp=from_sec(t)))
             if k % 10 == 9:  # an events cloud per 0.5 s, after its odometry
                 sel = (hits["t"] >= t - 0.5) & (hits["t"] < t)
                 pub_events.publish(hits_to_pointcloud2(hits[sel], stamp_sec=t - 0.5))
-                spin_until(ros_node, lambda: False, timeout=0.01)
-        ok = spin_until(ros_node, lambda: len(dwells) >= 4, timeout=90)
+            # paced, so that the imager's odometry history (depth 50) is never overrun: a lost
+            # sample would make the slice's middle pose an interpolation across a gap
+            spin_until(ros_node, lambda: False, timeout=0.01)
+        # Odometry is best effort (sensor QoS): a burst can lose samples, the last ones too, and
+        # the last slice is cut only once odometry passes its end. Like a real robot's, odometry
+        # keeps coming while the test waits.
+        later = iter(np.arange(T0 + 25.0, T0 + 1e4, 0.05))
+
+        def four_dwells() -> bool:
+            pub_odom.publish(matrix_to_odometry(base(t := next(later)), stamp=from_sec(t)))
+            return len(dwells) >= 4
+
+        ok = spin_until(ros_node, four_dwells, timeout=90)
         assert ok, (len(dwells), node.output()[-3000:])
         assert node.alive(), node.output()
     dwells.sort(key=lambda d: d.start)
