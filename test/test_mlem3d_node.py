@@ -60,9 +60,12 @@ def _publish_mission(ros_node, mission) -> None:
     pub_ev = ros_node.create_publisher(PointCloud2, "/gamma_camera/events", reliable_qos(100))
     pub_od = ros_node.create_publisher(Odometry, "/odom", 50)
     assert spin_until(ros_node, lambda: pub_ev.get_subscription_count() > 0, timeout=20)
+    assert spin_until(ros_node, lambda: pub_od.get_subscription_count() > 0, timeout=20)
     for t, pose, hits in mission:
-        for tt in np.arange(t - 2.0, t + 32.0, 0.5):
+        for k, tt in enumerate(np.arange(t - 2.0, t + 32.0, 0.5)):
             pub_od.publish(matrix_to_odometry(pose, stamp=from_sec(float(tt))))
+            if k % 10 == 9:  # best-effort odometry, depth 50: never a burst that overruns it
+                spin_until(ros_node, lambda: False, timeout=0.01)
         for lo in range(0, hits.size, 400):
             part = hits[lo : lo + 400]
             # keep events whole: extend the chunk to the end of its last event
