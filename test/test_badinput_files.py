@@ -150,7 +150,9 @@ def _run(argv: list[str]) -> subprocess.CompletedProcess:
         [script_path("gamma-loc"), *argv],
         capture_output=True,
         text=True,
-        timeout=120,
+        # generous: an error comes after imports, which took 40 s of wall time (1.7 s CPU) for
+        # `map` at load 18, and three run at once
+        timeout=900,
         env=ros_env(),
         stdin=subprocess.DEVNULL,
     )
@@ -163,6 +165,7 @@ def test_every_command_and_every_kind_is_covered():
     assert kinds == {kind for _, kind in chosen}
 
 
+@pytest.mark.timeout(1200)  # ~20 processes, each importing the whole stack; the machine loaded
 def test_malformed_inputs_give_one_line_naming_the_file_and_exit_2(bad, tmp_path):
     jobs = []
     for n, (name, kind) in enumerate(cases()):
