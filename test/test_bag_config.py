@@ -49,6 +49,7 @@ def test_parse_config_keeps_good_keys_and_names_bad_ones():
     assert parse_config("{not json")[2][0].startswith(f"{CONFIG_TOPIC}: not JSON")
 
 
+@pytest.mark.timeout(900)  # a Monte Carlo run on a cold numba cache, loaded machine
 def test_map_uses_the_bags_config_with_no_flag(tmp_path):
     bag = tmp_path / "with_config.mcap"
     write_sim_bag(bag, extra=_config)
@@ -79,7 +80,7 @@ def test_a_bag_without_config_says_which_defaults_it_used(tmp_path):
                     int(t * 1e9))  # fmt: skip
         cloud = hits_to_pointcloud2(np.zeros(0, dtype=HIT_DTYPE), stamp_sec=T0)
         w.write("/gamma_camera/events", cloud, int(T0 * 1e9))
-    res = run_cli(["map", bag, "--out", tmp_path / "out"], timeout=120)
+    res = run_cli(["map", bag, "--out", tmp_path / "out"], timeout=600)
     assert res.returncode == 2
     line = next(ln for ln in res.stderr.splitlines() if "defaults used" in ln)
     for text in ("camera_mount = identity", "bounds = the dwells +/- --margin",

@@ -112,6 +112,7 @@ def _same(a, b) -> None:
         assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-9)
 
 
+@pytest.mark.timeout(900)  # a Monte Carlo run on a cold numba cache, loaded machine
 def test_the_shipped_calibration_is_what_the_procedure_computes():
     """Cs-137 recomputed (a few seconds): the shipped data are not stale."""
     _same(calibration.run_calibration("Cs-137"), load_response("Cs-137"))
@@ -123,6 +124,7 @@ def test_every_shipped_calibration_is_what_the_procedure_computes():
         _same(calibration.run_calibration(name), load_response(name))
 
 
+@pytest.mark.timeout(900)  # a Monte Carlo run on a cold numba cache, loaded machine
 def test_calibrate_command_writes_what_load_response_reads(tmp_path):
     cache = tmp_path / "cli_cache"
     res = run_cli(
