@@ -178,7 +178,10 @@ def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
     specs, params, scenario = _up_plan(
         tmp_path, "--sim", "--scenario", "demo_short", "--time-scale", "10", "--view"
     )
-    assert specs["clock"].argv[-2:] == ["--scale", "10"]
+    clock = specs["clock"].argv
+    assert clock[clock.index("--scale") + 1] == "10"
+    # it creeps until the camera's events reach the imager (test_up_time_scale.py)
+    assert "--start-on-events" in clock and clock[-2:] == ["--wait-for", "mlem_imager"]
     assert "--use-sim-time" in specs["sim_camera"].argv
     assert "--use-sim-time" in specs["view"].argv and "8765" in specs["view"].argv
     for node in ("camera_driver", "mlem_imager", "radiation_mapper", "sim_robot"):
@@ -188,19 +191,19 @@ def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
     assert scenario["fim_planner"]["ros__parameters"]["step_mode"] == "adaptive"
 
 
-def test_sim_clock_holds_while_the_events_lag_but_not_forever():
+def test_sim_clock_slows_while_the_events_lag_but_not_forever():
     from gamma_loc.tooling.sim_clock import SIM_T0_S, GatedClock
 
     clock = GatedClock(scale=10.0, max_lead=3.0, max_hold=5.0)
     clock.advance(1.0, 1.0)
     assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)  # no events yet: free running
-    clock.latest_event = SIM_T0_S + 5.0  # 5 s behind: hold
+    clock.latest_event = SIM_T0_S + 5.0  # 5 s behind: real time
     clock.advance(1.0, 2.0)
     clock.advance(1.0, 6.0)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)
-    clock.advance(1.0, 7.5)  # held 5.5 s wall: go on, and run free until the next event
+    assert clock.seconds == pytest.approx(SIM_T0_S + 12.0)
+    clock.advance(1.0, 7.5)  # slowed 5.5 s wall: go on, and run free until the next event
     clock.advance(1.0, 8.5)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 30.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 32.0)
     clock.latest_event = clock.seconds - 1.0  # caught up
     clock.advance(0.5, 9.0)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 35.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 37.0)

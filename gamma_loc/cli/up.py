@@ -362,7 +362,20 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
     for node in nodes:
         files = [ng.default_params_file(node), scenario_file, *args.params, mode_file]
         specs.append(ProcessSpec(node, ng.node_command(node, [f for f in files if f is not None])))
-    return select_processes(specs, args)
+    return _gate_clock(select_processes(specs, args))
+
+
+def _gate_clock(specs: list[Any]) -> list[Any]:
+    """--time-scale: the clock creeps until the camera's first events reach this host's imager
+    (sim_clock's doc: at 10x a clock running while the graph starts spends the first dwells
+    before the camera serves); without the camera here it runs from the start."""
+    names = {s.name for s in specs}
+    clock = next((s for s in specs if s.name == "clock"), None)
+    if clock is not None and "camera_driver" in names:
+        clock.argv.append("--start-on-events")
+        if "mlem_imager" in names:
+            clock.argv += ["--wait-for", "mlem_imager"]
+    return specs
 
 
 def run(args: argparse.Namespace) -> int:
