@@ -180,8 +180,9 @@ def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
     )
     clock = specs["clock"].argv
     assert clock[clock.index("--scale") + 1] == "10"
-    # it creeps until the camera's events reach the imager (test_up_time_scale.py)
-    assert "--start-on-events" in clock and clock[-2:] == ["--wait-for", "mlem_imager"]
+    # it creeps until the camera's events arrive and imager and robot are up
+    assert "--start-on-events" in clock  # (test_up_time_scale.py)
+    assert clock[-4:] == ["--wait-for", "mlem_imager", "--wait-for", "sim_robot"]
     assert "--use-sim-time" in specs["sim_camera"].argv
     assert "--use-sim-time" in specs["view"].argv and "8765" in specs["view"].argv
     for node in ("camera_driver", "mlem_imager", "radiation_mapper", "sim_robot"):

@@ -12,31 +12,49 @@ from __future__ import annotations
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from ros_harness import ConsoleProcess, spin_until
+from sensor_msgs.msg import PointCloud2
 
-from gamma_loc.nodes.common import latched_qos
+from gamma_loc.nodes.common import latched_qos, reliable_qos
 from gamma_loc.tooling.sim_clock import SIM_T0_S, GatedClock
 from msg_adapters.dwell import dwell_statuses
+from msg_adapters.events import pointcloud2_to_hits
 
 
-def _cones(records: list[DiagnosticArray]) -> list[int]:
+def _dwells(records: list[DiagnosticArray]) -> list[dict[str, str]]:
     values = [{kv.key: kv.value for kv in s.values} for r in records for s in dwell_statuses(r)]
-    return [int(v["imaged_events"]) for v in sorted(values, key=lambda v: int(v["dwell_id"]))]
+    return sorted(values, key=lambda v: int(v["dwell_id"]))
 
 
 def test_up_sim_at_10x_images_its_first_dwells(ros_node):
     """No planner: the robot stays at its start, so every dwell runs its 60 s (demo_short's
-    source gives ~130 cones there) -- 2 x 6 s of wall time once the clock runs."""
+    source gives ~130 cones there) -- 2 x 6 s of wall time once the clock runs. Before, the
+    graph's start-up (seconds of wall time) passed as 10x that much simulated time: the first
+    dwell began late, the camera later still, and on a loaded machine every dwell had 0 cones."""
     records: list[DiagnosticArray] = []
+    first_event: list[float] = []
+
+    def on_events(msg: PointCloud2) -> None:
+        times = pointcloud2_to_hits(msg)["t"]
+        if times.size and not first_event:
+            first_event.append(float(times.min()))
+
     ros_node.create_subscription(DiagnosticArray, "/gamma_camera/dwell", records.append,
                                  latched_qos(16))  # fmt: skip
+    ros_node.create_subscription(PointCloud2, "/gamma_camera/events", on_events, reliable_qos(100))
     argv = ["up", "--sim", "--scenario", "demo_short", "--time-scale", "10", "--no-planner"]
     with ConsoleProcess("gamma-loc", argv) as up:
-        arrived = spin_until(ros_node, lambda: len(_cones(records)) >= 2, timeout=300)
+        arrived = spin_until(ros_node, lambda: len(_dwells(records)) >= 2, timeout=300)
         assert arrived, up.output()[-4000:]
         assert up.stop() == 0, up.output()[-4000:]
         log = up.output()
-    cones = _cones(records)
-    assert "running at 10x" in log, log[-4000:]
+    dwells = _dwells(records)
+    cones = [int(d["imaged_events"]) for d in dwells]
+    # Simulated time waits for the graph: the first dwell starts at the clock's start (robot
+    # still for settle_time), the camera's events cover it from there (a few simulated seconds
+    # of slack: the camera may join the creeping clock after the robot).
+    start = float(dwells[0]["start"])
+    assert start <= SIM_T0_S + 5.0, (start, cones, log[-4000:])
+    assert first_event and first_event[0] <= start + 5.0, (first_event, start, log[-4000:])
     assert cones[0] >= 50 and cones[1] >= 50, (cones, log[-4000:])
 
 

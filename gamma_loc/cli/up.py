@@ -366,15 +366,16 @@ def plan(args: argparse.Namespace, workdir: Path) -> list[Any]:
 
 
 def _gate_clock(specs: list[Any]) -> list[Any]:
-    """--time-scale: the clock creeps until the camera's first events reach this host's imager
-    (sim_clock's doc: at 10x a clock running while the graph starts spends the first dwells
-    before the camera serves); without the camera here it runs from the start."""
+    """--time-scale: the clock creeps until the camera's first events arrive and this host's
+    imager and robot are up (sim_clock's doc: at 10x a clock running while the graph starts
+    spends the first dwells before the camera serves); without the camera here it runs from the
+    start."""
     names = {s.name for s in specs}
     clock = next((s for s in specs if s.name == "clock"), None)
     if clock is not None and "camera_driver" in names:
         clock.argv.append("--start-on-events")
-        if "mlem_imager" in names:
-            clock.argv += ["--wait-for", "mlem_imager"]
+        for node in ("mlem_imager", "sim_robot"):
+            clock.argv += ["--wait-for", node] if node in names else []
     return specs
 
 

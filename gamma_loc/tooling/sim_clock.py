@@ -6,8 +6,8 @@ simulated camera alone loads its Monte Carlo kernels for 5-60 s), and at 10x a f
 clock spends the robot's first dwells before the camera serves anything: every dwell imaged 0
 cones. So the clock creeps (``--creep`` times the wall clock; the camera serves events only for
 elapsed clock time) until the first ``/gamma_camera/events`` have arrived and every node named by
-``--wait-for`` subscribes to them, and only then runs at X (at most ``--start-timeout`` wall
-seconds of creeping, then it runs anyway and says so).
+``--wait-for`` is on the events or odometry topic (the imager, the robot), and only then runs
+at X (at most ``--start-timeout`` wall seconds of creeping, then it runs anyway and says so).
 
 Running: the simulated camera serves the events of each elapsed clock interval; on a loaded
 machine it can fall behind a fast clock, and events stamped long ago miss the dwell they belong
@@ -29,6 +29,7 @@ import time
 SIM_T0_S = 10.0  # as demo: simulated time starts here (0 reads as "no time yet")
 PERIOD_S = 0.01  # wall seconds between /clock messages
 EVENTS_TOPIC = "/gamma_camera/events"
+ODOM_TOPIC = "/odom"
 
 
 class GatedClock:
@@ -63,9 +64,17 @@ class GatedClock:
         self.seconds += wall_dt * self.scale
 
 
-def missing_subscribers(node, wanted: list[str]) -> list[str]:
-    """The names in ``wanted`` with no subscription to the events topic yet."""
-    have = {info.node_name for info in node.get_subscriptions_info_by_topic(EVENTS_TOPIC)}
+def missing_nodes(node, wanted: list[str]) -> list[str]:
+    """The names in ``wanted`` with no endpoint on the events or odometry topic yet (the imager
+    subscribes to both, the simulated robot publishes odometry)."""
+    have = {
+        info.node_name
+        for topic in (EVENTS_TOPIC, ODOM_TOPIC)
+        for info in (
+            *node.get_subscriptions_info_by_topic(topic),
+            *node.get_publishers_info_by_topic(topic),
+        )
+    }
     return [name for name in wanted if name not in have]
 
 
@@ -88,7 +97,7 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="NODE",
-        help=f"with --start-on-events: a node that must subscribe to {EVENTS_TOPIC} first",
+        help=f"with --start-on-events: a node that must be on {EVENTS_TOPIC} or {ODOM_TOPIC}",
     )
     parser.add_argument("--creep", type=float, default=0.05, help="x wall time until started")
     parser.add_argument(
@@ -130,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         session.node.create_subscription(PointCloud2, EVENTS_TOPIC, on_events, reliable_qos(100))
         begin = last = time.monotonic()
         if not clock.started:
-            subs = f" and {', '.join(args.wait_for)} subscribes" if args.wait_for else ""
-            _log(f"creeping at {args.creep:g}x until the first camera events arrive{subs}")
+            nodes = f" and {', '.join(args.wait_for)} are up" if args.wait_for else ""
+            _log(f"creeping at {args.creep:g}x until the first camera events arrive{nodes}")
         while not session.stop.is_set():
             now = time.monotonic()
             if not clock.started:
@@ -145,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _try_start(clock: GatedClock, node, args: argparse.Namespace, waited: float) -> None:
-    missing = missing_subscribers(node, args.wait_for)
+    missing = missing_nodes(node, args.wait_for)
     if clock.latest_event is not None and not missing:
         clock.start()
         _log(f"running at {args.scale:g}x from {clock.seconds:.2f} s (waited {waited:.1f} s)")
