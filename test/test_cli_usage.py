@@ -208,3 +208,37 @@ def test_sim_clock_slows_while_the_events_lag_but_not_forever():
     clock.latest_event = clock.seconds - 1.0  # caught up
     clock.advance(0.5, 9.0)
     assert clock.seconds == pytest.approx(SIM_T0_S + 37.0)
+
+
+# The ROS tooling that docs/ros.md documents command by command.
+ROS_TOOLS = ("up", "record", "play", "echo", "hz", "topics", "bag", "param", "service", "view")
+SUB_VERBS = {"bag": ("info",), "param": ("list", "get", "set"), "service": ("call", "list")}
+
+
+def test_every_command_has_an_example_in_readme_and_docs_ros():
+    """Every command ``gamma-loc --help`` lists has a row of README's command table that starts
+    with an example call (each sub-verb too), and each ROS tool a docs/ros.md section with an
+    example in a code block."""
+    import re
+
+    res = run_cli(["--help"], timeout=60)
+    assert res.returncode == 0, res.stderr
+    listed = res.stdout.split("commands:", 1)[1]
+    names = re.findall(r"^  ([a-z][a-z-]*) ", listed, flags=re.M)
+    assert {"up", "hz", "bag", "param", "service", "view"} <= set(names), names
+    readme = (ROOT / "README.md").read_text()
+    table = readme.split("## The `gamma-loc` command", 1)[1].split("\n## ", 1)[0]
+    rows = [ln for ln in table.splitlines() if ln.startswith("| `gamma-loc ")]
+    for name in names:
+        calls = [r for r in rows if r.startswith(f"| `gamma-loc {name} ")]
+        assert calls, f"README's command table has no example of gamma-loc {name}"
+        for verb in SUB_VERBS.get(name, ()):
+            assert any(re.search(rf"[ |]{verb}[ \\|`]", r) for r in calls), (name, verb)
+    ros_md = (ROOT / "docs" / "ros.md").read_text()
+    sections = re.split(r"^## ", ros_md, flags=re.M)
+    blocks = "\n".join(re.findall(r"```\n(.*?)```", ros_md, flags=re.S))
+    for name in ROS_TOOLS:
+        assert any(s.split("\n", 1)[0].count(f"gamma-loc {name}") for s in sections), name
+        assert f"gamma-loc {name} " in blocks, f"docs/ros.md has no example of gamma-loc {name}"
+        for verb in SUB_VERBS.get(name, ()):
+            assert f"gamma-loc {name} {verb}" in blocks, (name, verb)
