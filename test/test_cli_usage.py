@@ -106,14 +106,28 @@ def test_up_sim_accepts_bundled_scenario_names():
     assert res.returncode == 2 and "bundled: " in _one_line(res)
 
 
-def test_launch_file_checks_its_params_file():
-    tree = ast.parse((ROOT / "launch" / "gamma_loc.launch.py").read_text())
-    called = {
-        n.func.id if isinstance(n.func, ast.Name) else getattr(n.func, "attr", "")
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call)
+def test_launch_file_checks_its_params_file(tmp_path):
+    """This venv has no ``launch`` wheel: the launch file's own check function is compiled out of
+    its syntax tree and run on a typo, and ``_graph`` must call it on ``params_file``."""
+    path = ROOT / "launch" / "gamma_loc.launch.py"
+    tree = ast.parse(path.read_text(), filename=str(path))
+    functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    graph_calls = {
+        n.func.id
+        for n in ast.walk(functions["_graph"])
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
     }
-    assert "check_params_file" in called
+    assert "_check_params_file" in graph_calls
+    namespace: dict = {"Path": Path}
+    module = ast.Module(body=[functions["_check_params_file"]], type_ignores=[])
+    exec(compile(module, str(path), "exec"), namespace)
+    check = namespace["_check_params_file"]
+    bad = _params(tmp_path, "mlem_imager:\n  ros__parameters:\n    min_cone: 100\n")
+    with pytest.raises(RuntimeError) as refused:
+        check(str(bad))
+    line = str(refused.value)
+    assert "\n" not in line and str(bad) in line and "min_cones" in line, line
+    check(str(ROOT / "config" / "mlem_imager.yaml"))  # a shipped file passes
 
 
 def test_node_help_prints_usage_and_does_not_start():

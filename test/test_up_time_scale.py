@@ -56,6 +56,8 @@ def test_up_sim_at_10x_images_its_first_dwells(ros_node):
     assert start <= SIM_T0_S + 5.0, (start, cones, log[-4000:])
     assert first_event and first_event[0] <= start + 5.0, (first_event, start, log[-4000:])
     assert cones[0] >= 50 and cones[1] >= 50, (cones, log[-4000:])
+    # the scenario's own node settings (extra.demo.nodes: min_cones 200) reached the live imager
+    assert "dwell: settle 1.0 s, 200 cones or 60.0 s" in log, log[-4000:]
 
 
 def test_clock_creeps_until_started_then_slows_but_never_stops_on_lagging_events():
