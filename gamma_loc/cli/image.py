@@ -194,6 +194,15 @@ def _label_offset(azimuth: float, elevation: float) -> tuple[tuple[int, int], st
     return (dx, dy), ha, va
 
 
+def _truth_label_offset(azimuth: float, elevation: float) -> tuple[tuple[int, int], str, str]:
+    """A truth label sits below its marker, a peak label above (a peak on the truth must not
+    hide it), except near the top and bottom edges, where both face the middle."""
+    (dx, dy), ha, va = _label_offset(azimuth, elevation)
+    if abs(elevation) <= 60:
+        dy, va = -dy, ("top" if va == "bottom" else "bottom")
+    return (dx, dy), ha, va
+
+
 def draw_png(result, path: Path, title: str, truths=()) -> None:
     import matplotlib
 
@@ -219,9 +228,9 @@ def draw_png(result, path: Path, title: str, truths=()) -> None:
         )  # fmt: skip
     for iso, az, el in truths:
         ax.plot(az, el, "x", color="lime", ms=12, mew=2.5)
-        offset, ha, va = _label_offset(az, -el)  # truth labels go the other way
+        offset, ha, va = _truth_label_offset(az, el)
         ax.annotate(f"{iso} truth", (az, el), xytext=offset, textcoords="offset points",
-                    ha=ha, va="top" if va == "bottom" else "bottom", color="lime")  # fmt: skip
+                    ha=ha, va=va, color="lime")  # fmt: skip
     ax.set_xlabel("azimuth (deg, camera frame)")
     ax.set_ylabel("elevation (deg)")
     ax.set_xticks(range(-180, 181, 45))
