@@ -96,8 +96,13 @@ def test_scenario_node_section_typo_exits_2(tmp_path):
         assert "extra.demo.nodes.mlem_imager.min_cone" in err and "min_cones" in err, err
 
 
-def test_up_sim_accepts_bundled_scenario_names():
-    """A bad --time-scale fails after the scenario is found: the name itself was accepted."""
+def test_up_sim_accepts_bundled_scenario_names(tmp_path):
+    """A bundled name resolves to its file (as ``simulate`` and ``demo`` take it); a wrong one
+    lists the bundled names. A bad --time-scale fails after the scenario is found."""
+    specs, _params, _scenario = _up_plan(tmp_path, "--sim", "--scenario", "demo_short")
+    camera = specs["sim_camera"].argv
+    scenario = Path(camera[camera.index("--scenario") + 1])
+    assert scenario == ROOT / "config" / "scenarios" / "demo_short.yaml", camera
     res = run_cli(["up", "--sim", "--scenario", "demo_short", "--time-scale", "-1"], timeout=90)
     assert res.returncode == 2
     err = _one_line(res)
