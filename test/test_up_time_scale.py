@@ -25,6 +25,7 @@ def _dwells(records: list[DiagnosticArray]) -> list[dict[str, str]]:
     return sorted(values, key=lambda v: int(v["dwell_id"]))
 
 
+@pytest.mark.timeout(480)  # a start on a cold kernel cache under load: minutes
 def test_up_sim_at_10x_images_its_first_dwells(ros_node):
     """No planner: the robot stays at its start, so every dwell runs its 60 s (demo_short's
     source gives ~130 cones there) -- 2 x 6 s of wall time once the clock runs. Before, the
