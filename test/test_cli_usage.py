@@ -96,8 +96,13 @@ def test_scenario_node_section_typo_exits_2(tmp_path):
         assert "extra.demo.nodes.mlem_imager.min_cone" in err and "min_cones" in err, err
 
 
-def test_up_sim_accepts_bundled_scenario_names():
-    """A bad --time-scale fails after the scenario is found: the name itself was accepted."""
+def test_up_sim_accepts_bundled_scenario_names(tmp_path):
+    """A bundled name resolves to its file (as ``simulate`` and ``demo`` take it); a wrong one
+    lists the bundled names. A bad --time-scale fails after the scenario is found."""
+    specs, _params, _scenario = _up_plan(tmp_path, "--sim", "--scenario", "demo_short")
+    camera = specs["sim_camera"].argv
+    scenario = Path(camera[camera.index("--scenario") + 1])
+    assert scenario == ROOT / "config" / "scenarios" / "demo_short.yaml", camera
     res = run_cli(["up", "--sim", "--scenario", "demo_short", "--time-scale", "-1"], timeout=90)
     assert res.returncode == 2
     err = _one_line(res)
@@ -106,14 +111,28 @@ def test_up_sim_accepts_bundled_scenario_names():
     assert res.returncode == 2 and "bundled: " in _one_line(res)
 
 
-def test_launch_file_checks_its_params_file():
-    tree = ast.parse((ROOT / "launch" / "gamma_loc.launch.py").read_text())
-    called = {
-        n.func.id if isinstance(n.func, ast.Name) else getattr(n.func, "attr", "")
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call)
+def test_launch_file_checks_its_params_file(tmp_path):
+    """This venv has no ``launch`` wheel: the launch file's own check function is compiled out of
+    its syntax tree and run on a typo, and ``_graph`` must call it on ``params_file``."""
+    path = ROOT / "launch" / "gamma_loc.launch.py"
+    tree = ast.parse(path.read_text(), filename=str(path))
+    functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    graph_calls = {
+        n.func.id
+        for n in ast.walk(functions["_graph"])
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
     }
-    assert "check_params_file" in called
+    assert "_check_params_file" in graph_calls
+    namespace: dict = {"Path": Path}
+    module = ast.Module(body=[functions["_check_params_file"]], type_ignores=[])
+    exec(compile(module, str(path), "exec"), namespace)
+    check = namespace["_check_params_file"]
+    bad = _params(tmp_path, "mlem_imager:\n  ros__parameters:\n    min_cone: 100\n")
+    with pytest.raises(RuntimeError) as refused:
+        check(str(bad))
+    line = str(refused.value)
+    assert "\n" not in line and str(bad) in line and "min_cones" in line, line
+    check(str(ROOT / "config" / "mlem_imager.yaml"))  # a shipped file passes
 
 
 def test_node_help_prints_usage_and_does_not_start():
@@ -178,7 +197,11 @@ def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
     specs, params, scenario = _up_plan(
         tmp_path, "--sim", "--scenario", "demo_short", "--time-scale", "10", "--view"
     )
-    assert specs["clock"].argv[-2:] == ["--scale", "10"]
+    clock = specs["clock"].argv
+    assert clock[clock.index("--scale") + 1] == "10"
+    # it creeps until the camera's events arrive and imager and robot are up
+    assert "--start-on-events" in clock  # (test_up_time_scale.py)
+    assert clock[-4:] == ["--wait-for", "mlem_imager", "--wait-for", "sim_robot"]
     assert "--use-sim-time" in specs["sim_camera"].argv
     assert "--use-sim-time" in specs["view"].argv and "8765" in specs["view"].argv
     for node in ("camera_driver", "mlem_imager", "radiation_mapper", "sim_robot"):
@@ -188,19 +211,53 @@ def test_up_sim_time_scale_puts_every_process_on_a_fast_clock(tmp_path):
     assert scenario["fim_planner"]["ros__parameters"]["step_mode"] == "adaptive"
 
 
-def test_sim_clock_holds_while_the_events_lag_but_not_forever():
+def test_sim_clock_slows_while_the_events_lag_but_not_forever():
     from gamma_loc.tooling.sim_clock import SIM_T0_S, GatedClock
 
     clock = GatedClock(scale=10.0, max_lead=3.0, max_hold=5.0)
     clock.advance(1.0, 1.0)
     assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)  # no events yet: free running
-    clock.latest_event = SIM_T0_S + 5.0  # 5 s behind: hold
+    clock.latest_event = SIM_T0_S + 5.0  # 5 s behind: real time
     clock.advance(1.0, 2.0)
     clock.advance(1.0, 6.0)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 10.0)
-    clock.advance(1.0, 7.5)  # held 5.5 s wall: go on, and run free until the next event
+    assert clock.seconds == pytest.approx(SIM_T0_S + 12.0)
+    clock.advance(1.0, 7.5)  # slowed 5.5 s wall: go on, and run free until the next event
     clock.advance(1.0, 8.5)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 30.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 32.0)
     clock.latest_event = clock.seconds - 1.0  # caught up
     clock.advance(0.5, 9.0)
-    assert clock.seconds == pytest.approx(SIM_T0_S + 35.0)
+    assert clock.seconds == pytest.approx(SIM_T0_S + 37.0)
+
+
+# The ROS tooling that docs/ros.md documents command by command.
+ROS_TOOLS = ("up", "record", "play", "echo", "hz", "topics", "bag", "param", "service", "view")
+SUB_VERBS = {"bag": ("info",), "param": ("list", "get", "set"), "service": ("call", "list")}
+
+
+def test_every_command_has_an_example_in_readme_and_docs_ros():
+    """Every command ``gamma-loc --help`` lists has a row of README's command table that starts
+    with an example call (each sub-verb too), and each ROS tool a docs/ros.md section with an
+    example in a code block."""
+    import re
+
+    res = run_cli(["--help"], timeout=60)
+    assert res.returncode == 0, res.stderr
+    listed = res.stdout.split("commands:", 1)[1]
+    names = re.findall(r"^  ([a-z][a-z-]*) ", listed, flags=re.M)
+    assert {"up", "hz", "bag", "param", "service", "view"} <= set(names), names
+    readme = (ROOT / "README.md").read_text()
+    table = readme.split("## The `gamma-loc` command", 1)[1].split("\n## ", 1)[0]
+    rows = [ln for ln in table.splitlines() if ln.startswith("| `gamma-loc ")]
+    for name in names:
+        calls = [r for r in rows if r.startswith(f"| `gamma-loc {name} ")]
+        assert calls, f"README's command table has no example of gamma-loc {name}"
+        for verb in SUB_VERBS.get(name, ()):
+            assert any(re.search(rf"[ |]{verb}[ \\|`]", r) for r in calls), (name, verb)
+    ros_md = (ROOT / "docs" / "ros.md").read_text()
+    sections = re.split(r"^## ", ros_md, flags=re.M)
+    blocks = "\n".join(re.findall(r"```\n(.*?)```", ros_md, flags=re.S))
+    for name in ROS_TOOLS:
+        assert any(s.split("\n", 1)[0].count(f"gamma-loc {name}") for s in sections), name
+        assert f"gamma-loc {name} " in blocks, f"docs/ros.md has no example of gamma-loc {name}"
+        for verb in SUB_VERBS.get(name, ()):
+            assert f"gamma-loc {name} {verb}" in blocks, (name, verb)
