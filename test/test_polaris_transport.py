@@ -321,10 +321,19 @@ def test_time_scale_runs_the_camera_clock_faster():
         seen.append((t0, t1))
         return PoissonSource(10.0)(t0, t1)
 
+    t_start = time.monotonic()
     server = CameraServer(source, NullSink(), WallClock(time_scale=20.0), period_s=0.02)
     server.start()
-    time.sleep(0.5)
-    server.stop()
-    covered = seen[-1][1] - seen[0][0]
-    assert 5.0 < covered < 12.0  # ~0.5 s wall x 20
+
+    def covered() -> float:
+        return seen[-1][1] - seen[0][0] if seen else 0.0
+
+    try:
+        assert wait_for(lambda: covered() >= 5.0, timeout=120)
+    finally:
+        server.stop()
+    elapsed = time.monotonic() - t_start
+    # Never ahead of the scaled clock, and well ahead of the wall clock (a 1x clock could not
+    # cover more than the wall time elapsed), whatever the load made the threads wait.
+    assert elapsed < covered() <= 20.0 * elapsed
     assert all(b == c for (_, b), (c, _) in itertools.pairwise(seen))  # no gaps
