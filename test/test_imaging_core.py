@@ -118,13 +118,34 @@ def test_windows_from_isotope_lines():
         window_for_isotope("Xx-999", CONFIG)
 
 
-def test_system_matrix_matches_a_dense_numpy_model():
-    grid = SkyGrid.from_resolution(4.0)
-    cones = _random_cones(60, 1)
+def _seam_cones() -> ConeSet:
+    """Cones whose bands cross the azimuth seam (-180 deg) in the two ways that lost or added
+    pixels before: a band entering the seam from the left in a row scanned column by column
+    (axis az -135 deg), and a band covering the whole row but for a hole (axis az -45 deg)."""
+    az = np.radians([-135.0, -105.4, -45.0, -45.0, 180.0 - 1e-7])
+    el = np.radians([1.45, 53.8, -22.5, 45.0, 10.0])
+    axis = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    theta = np.radians([36.06, 39.54, 71.24, 71.24, 50.0])
+    sigma = np.radians([12.72, 12.35, 12.35, 12.35, 15.0])
+    n = az.size
+    z = np.zeros(n, dtype=np.int64)
+    return ConeSet(
+        np.zeros((n, 3)), axis, np.cos(theta), sigma, np.full(n, 661.657), np.zeros(n),
+        np.arange(n), z + 2, z, z,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("value_dtype", [np.float32, np.uint8])
+@pytest.mark.parametrize("resolution", [4.0, 2.0])
+def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
+    grid = SkyGrid.from_resolution(resolution)
+    cones = ConeSet.concatenate([_random_cones(60, 1), _seam_cones()])
     # poles, the azimuth seam and near-forward / backward cones included
     cones.axis[:4] = _unit([[0, 0, 1], [0, 0, -1], [-1, 1e-9, 0], [-1, -1e-9, 0.1]])
     cones.cos_theta[4:6] = np.cos([0.06, np.pi - 0.06])
-    system = mlem_mod.build_system_matrix(cones, grid, 2.5, True)
+    system = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
+    # uint8: 8-bit steps of the peak + a Chebyshev fit to 1e-3 of it; float32: fits to 1e-6
+    tolerance = 1e-5 if value_dtype is np.float32 else 0.01
     row_ptr, cols, vals = reference_system_matrix(cones, grid, 2.5)
     for i in range(len(cones)):
         ref = np.zeros(grid.size)
@@ -140,8 +161,37 @@ def test_system_matrix_matches_a_dense_numpy_model():
         # the same pixels, up to rounding exactly at the cutoff
         assert (support ^ ref_support).sum() <= 2, i
         peak = ref.max()
-        assert np.max(np.abs(ours - ref)) <= 0.01 * peak, i  # 8-bit values + table lerp
+        assert np.max(np.abs(ours - ref)) <= tolerance * peak, i
     assert system.nnz == pytest.approx(cols.size, rel=0.01)
+
+
+def test_float32_mlem_equals_the_numpy_reference_per_pixel():
+    """The float32 system matrix reconstructs the float model: every pixel of the image within
+    1e-4 relative of the plain-numpy reference on the same cones (measured ~3e-6 on the
+    benchmark's 10,000 MC cones); the uint8 matrix only to ~1e-2 (kept as the old kernel)."""
+    grid = SkyGrid.from_resolution(2.0)
+    rng = np.random.default_rng(8)
+    src = _unit([0.55, -0.35, 0.76])
+    n = 1500
+    axis = _unit(rng.normal(size=(n, 3)))
+    theta = np.arccos(np.clip(axis @ src, -1, 1)) + np.deg2rad(7.0) * rng.normal(size=n)
+    theta = np.clip(theta, 0.02, np.pi - 0.02)
+    z = np.zeros(n, dtype=np.int64)
+    cones = ConeSet(
+        np.zeros((n, 3)), axis, np.cos(theta), np.deg2rad(rng.uniform(4.0, 16.0, n)),
+        rng.uniform(600.0, 700.0, n), np.zeros(n), np.arange(n), z + 2, z, z,
+    )  # fmt: skip
+    cones = ConeSet.concatenate([cones, _seam_cones()])
+    s = (1.0 + 0.3 * grid.directions[:, 2] ** 2).astype(np.float32)
+    ref = reference_mlem(*reference_system_matrix(cones, grid, 2.0), s, grid.solid_angles, 30)
+    exact = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.float32), s, 30)
+    rel = np.abs(exact.image.reshape(-1) - ref) / ref
+    assert ref.min() > 0 and rel.max() < 1e-4, rel.max()
+    old = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.uint8), s, 30)
+    old_rel = np.abs(old.image.reshape(-1) - ref) / ref
+    assert old_rel.max() > 1e-4 and np.median(old_rel) < 0.02  # quantised: close, not equal
+    with pytest.raises(ValueError, match="value_dtype"):
+        mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.float64)
 
 
 def test_mlem_matches_the_numpy_reference_and_keeps_counts():

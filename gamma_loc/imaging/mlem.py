@@ -186,10 +186,14 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
         for k in range(nr):
             c0 = ranges[k, 0]
             c1 = ranges[k, 1]
+            trim = simple
             if c1 - c0 >= cols:
+                # the whole row: its one run may have a hole on the seam's side (trimming the
+                # ends of [0, cols - 1] would keep the hole), so every column is tested
                 c0 = 0
                 c1 = cols - 1
-            if simple:
+                trim = False
+            if trim:
                 # one contiguous run inside [c0, c1]: trim both ends with the exact test
                 while c0 <= c1:
                     cw = c0 % cols
@@ -206,19 +210,23 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
                 nv += _stored(c0, c1, cols)
                 ns = _emit(c0, c1, r, cols, fill, seg_pix, seg_len, s0, ns)
                 continue
-            start = -1
+            # unwrapped columns may be negative: an open run is a flag, not start >= 0 (a
+            # sentinel start = -1 lost the columns left of the seam: 0.2 relative in faint pixels)
+            start = 0
+            running = False
             for cu in range(c0, c1 + 2):
                 inside = False
                 if cu <= c1:
                     cw = cu % cols
                     dot = pa * cos_az[cw] + pb * sin_az[cw] + pc
                     inside = dmin <= dot <= dmax
-                if inside and start < 0:
+                if inside and not running:
                     start = cu
-                elif not inside and start >= 0:
+                    running = True
+                elif not inside and running:
                     nv += _stored(start, cu - 1, cols)
                     ns = _emit(start, cu - 1, r, cols, fill, seg_pix, seg_len, s0, ns)
-                    start = -1
+                    running = False
     return ns, nv
 
 
@@ -237,9 +245,10 @@ def _kernel(th, inv2s2, e0, dot, use_kn):
 
 @njit(cache=True)
 def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
-    """Monomial coefficients (in x = (dot - mid) / half) of a degree-POLY_DEGREE Chebyshev
+    """Monomial coefficients (in x = (dot - mid) / half) of a degree-(mono.size - 1) Chebyshev
     interpolant of the kernel on [dmin, dmax]; returns (max error found, largest value)."""
-    n = POLY_DEGREE + 1
+    degree = mono.size - 1
+    n = degree + 1
     mid = 0.5 * (dmax + dmin)
     half = 0.5 * (dmax - dmin)
     f = np.empty(n)
@@ -277,8 +286,8 @@ def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
         x = -1.0 + 2.0 * q / (4 * n)
         exact = _kernel(th, inv2s2, e0, mid + half * x, use_kn)
         tmax = max(tmax, exact)
-        v = mono[POLY_DEGREE]
-        for d in range(POLY_DEGREE - 1, -1, -1):
+        v = mono[degree]
+        for d in range(degree - 1, -1, -1):
             v = v * x + mono[d]
         err = max(err, abs(v - exact))
     c_th = math.cos(th)
@@ -391,6 +400,152 @@ def _event_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
         p += _padded(n)
 
 
+# Float32 ("exact") values: within ~1e-6 of the event's peak everywhere, so that the
+# reconstruction equals the float reference model (bench and test: 1e-4 per pixel). A degree-16
+# Chebyshev fit, in dot for bands away from the cone axis and in sqrt((1 -+ dot) / 2) (half-angle
+# sine / cosine, in which the kernel stays smooth) for bands that reach near the axis or its
+# opposite; events whose fit misses EXACT_TOLERANCE are evaluated pixel by pixel.
+EXACT_DEGREE = 16
+EXACT_TOLERANCE = 1e-6  # of the event's peak value
+_NEAR_AXIS = 0.05  # 1 - |dot| below which a band is fitted in the half-angle variable
+
+
+@njit(cache=True, inline="always")
+def _dot_of(x, mode):
+    if mode == 0:
+        return x
+    if mode == 1:
+        return 1.0 - 2.0 * x * x
+    return 2.0 * x * x - 1.0
+
+
+@njit(cache=True)
+def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
+    """Degree-EXACT_DEGREE Chebyshev fit of the kernel in the variable of ``mode`` on [lo, hi]
+    (monomials in (v - mid) / half); returns (max error found, largest value)."""
+    n = EXACT_DEGREE + 1
+    mid = 0.5 * (hi + lo)
+    half = 0.5 * (hi - lo)
+    f = np.empty(n)
+    for m in range(n):
+        v = mid + half * math.cos(math.pi * (m + 0.5) / n)
+        f[m] = _kernel(th, inv2s2, e0, _dot_of(v, mode), use_kn)
+    c = np.empty(n)
+    for k in range(n):
+        acc = 0.0
+        for m in range(n):
+            acc += f[m] * math.cos(math.pi * k * (m + 0.5) / n)
+        c[k] = 2.0 * acc / n
+    c[0] *= 0.5
+    t_prev = np.zeros(n)
+    t_cur = np.zeros(n)
+    t_prev[0] = 1.0
+    t_cur[1] = 1.0
+    mono[:] = 0.0
+    mono[0] = c[0]
+    for j in range(n):
+        mono[j] += c[1] * t_cur[j]
+    for k in range(2, n):
+        t_next = -t_prev
+        for j in range(1, n):
+            t_next[j] += 2.0 * t_cur[j - 1]
+        for j in range(n):
+            mono[j] += c[k] * t_next[j]
+        t_prev = t_cur
+        t_cur = t_next
+    err = 0.0
+    tmax = 0.0
+    for q in range(8 * n + 1):
+        x = -1.0 + 2.0 * q / (8 * n)
+        exact = _kernel(th, inv2s2, e0, _dot_of(mid + half * x, mode), use_kn)
+        tmax = max(tmax, exact)
+        v = mono[EXACT_DEGREE]
+        for d in range(EXACT_DEGREE - 1, -1, -1):
+            v = v * x + mono[d]
+        err = max(err, abs(v - exact))
+    return err, tmax
+
+
+@njit(cache=True)
+def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                  sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals):  # fmt: skip
+    """Float32 kernel values of event i's runs (see EXACT_DEGREE)."""
+    ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+    th = math.acos(min(1.0, max(-1.0, cos_t[i])))
+    sg = sigma[i]
+    dmax = math.cos(max(0.0, th - cutoff * sg))
+    dmin = math.cos(min(math.pi, th + cutoff * sg))
+    inv2s2 = 0.5 / (sg * sg)
+    e0 = energy[i]
+    # the band's variable: dot itself, or the half-angle sine (near +axis) / cosine (near -axis)
+    near_pos = dmax > 1.0 - _NEAR_AXIS
+    near_neg = dmin < -1.0 + _NEAR_AXIS
+    mode = 0
+    lo, hi = dmin, dmax
+    sa_c, sb_c = 0.0, 0.0  # v = sqrt(max(0, sa_c + sb_c * dot)) in modes 1, 2
+    if near_pos and not near_neg:
+        mode = 1
+        sa_c, sb_c = 0.5, -0.5
+        lo, hi = math.sqrt(max(0.0, 0.5 - 0.5 * dmax)), math.sqrt(max(0.0, 0.5 - 0.5 * dmin))
+    elif near_neg and not near_pos:
+        mode = 2
+        sa_c, sb_c = 0.5, 0.5
+        lo, hi = math.sqrt(max(0.0, 0.5 + 0.5 * dmin)), math.sqrt(max(0.0, 0.5 + 0.5 * dmax))
+    mono = np.empty(EXACT_DEGREE + 1)
+    fitted = False
+    if hi > lo and not (near_pos and near_neg):
+        err, tmax = _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono)
+        fitted = tmax > 0 and err <= EXACT_TOLERANCE * tmax
+    inv_half = 2.0 / (hi - lo) if hi > lo else 0.0
+    mid = 0.5 * (hi + lo)
+    p = val_ptr[i]
+    for s in range(seg_ptr[i], seg_ptr[i + 1]):
+        j0 = seg_pix[s]
+        n = seg_len[s]
+        r = j0 // cols
+        c0 = j0 - r * cols
+        pa = cos_el[r] * ax
+        pb = cos_el[r] * ay
+        pc = sin_el[r] * az
+        out = vals[p : p + n]
+        ca = cos_az[c0 : c0 + n]
+        sa = sin_az[c0 : c0 + n]
+        if not fitted:
+            for k in range(n):
+                out[k] = _kernel(th, inv2s2, e0, pa * ca[k] + pb * sa[k] + pc, use_kn)
+        elif mode == 0:
+            for k in range(n):
+                x = (pa * ca[k] + pb * sa[k] + pc - mid) * inv_half
+                v = mono[EXACT_DEGREE]
+                for d in range(EXACT_DEGREE - 1, -1, -1):
+                    v = v * x + mono[d]
+                out[k] = max(0.0, v)
+        else:
+            for k in range(n):
+                dot = pa * ca[k] + pb * sa[k] + pc
+                x = (math.sqrt(max(0.0, sa_c + sb_c * dot)) - mid) * inv_half
+                v = mono[EXACT_DEGREE]
+                for d in range(EXACT_DEGREE - 1, -1, -1):
+                    v = v * x + mono[d]
+                out[k] = max(0.0, v)
+        p += _padded(n)
+
+
+def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
+                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals):  # fmt: skip
+    for i in prange(cos_t.size):
+        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, True,
+                    seg_pix, seg_len, seg_ptr[i])  # fmt: skip
+        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
+
+
+_fill_exact = {
+    True: njit(cache=True, nogil=True, parallel=True)(_fill_exact_py),
+    False: njit(cache=True, nogil=True)(_fill_exact_py),
+}
+
+
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval):
     dummy = np.zeros(1, dtype=np.int32)
     for i in prange(cos_t.size):
@@ -421,9 +576,13 @@ _fill_all = {
 PARALLEL_MIN_CONES = 1000
 
 
-# Stored precision of t_ij: MLEM's iterations are bound by memory traffic, and the kernel is a
-# model good to a few per cent, so 8 bits of the event's peak value (0.4 % steps) are plenty.
-VALUE_DTYPE = np.uint8
+# Stored precision of t_ij. uint8 (0.4 % steps of the event's peak, Chebyshev values good to
+# 1e-3 of it): 1/4 of the traffic, but the image differs from the float model by ~2e-3 (median)
+# and up to 0.2 relative in faint pixels. float32 (EXACT_DEGREE fits): the image equals the float
+# model to ~3e-6; measured no slower per iteration (the passes are bound by the per-run loop
+# overhead, not by the stream, see docs/performance.md).
+VALUE_DTYPE = np.float32
+VALUE_DTYPES = (np.uint8, np.float32)
 
 
 def build_system_matrix(
@@ -433,7 +592,9 @@ def build_system_matrix(
     klein_nishina: bool = True,
     value_dtype: type = VALUE_DTYPE,
 ) -> SystemMatrix:
-    """t_ij of the cones on the grid (see module doc)."""
+    """t_ij of the cones on the grid (see module doc); ``value_dtype`` one of VALUE_DTYPES."""
+    if value_dtype not in VALUE_DTYPES:
+        raise ValueError(f"value_dtype {value_dtype} is not one of {VALUE_DTYPES}")
     n = len(cones)
     sin_el = np.sin(grid.elevation)
     cos_el = np.cos(grid.elevation)
@@ -458,6 +619,12 @@ def build_system_matrix(
     seg_len = np.zeros(seg_ptr[-1], dtype=np.int32)
     vals = np.zeros(val_ptr[-1], dtype=value_dtype)
     scale = np.zeros(n, dtype=np.float64)
+    if value_dtype is np.float32:
+        if n:
+            _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo,
+                                  seg_ptr, val_ptr, seg_pix, seg_len, vals)  # fmt: skip
+        ones = np.ones(n, dtype=np.float32)
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones)
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
@@ -509,9 +676,48 @@ def _em_pass_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, b
                 p += n
 
 
+def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
+    """_em_pass_py for float32 values (the same fused pass: an event's forward projection, then
+    its back projection while its values are still in L1; one back array per chunk of events,
+    summed in _update)."""
+    for c in prange(bounds.size - 1):
+        b = back[c]
+        b[:] = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            if not active[i]:
+                continue
+            f = np.float32(0.0)
+            p = val_ptr[i]
+            for s in range(seg_ptr[i], seg_ptr[i + 1]):
+                j0 = seg_pix[s]
+                n = _padded(seg_len[s])
+                lv = lam[j0 : j0 + n]
+                vv = vals[p : p + n]
+                for k in range(n):
+                    f += vv[k] * lv[k]
+                p += n
+            if not (f > TINY):
+                active[i] = False
+                continue
+            w = np.float32(1.0) / f
+            p = val_ptr[i]
+            for s in range(seg_ptr[i], seg_ptr[i + 1]):
+                j0 = seg_pix[s]
+                n = _padded(seg_len[s])
+                bv = b[j0 : j0 + n]
+                vv = vals[p : p + n]
+                for k in range(n):
+                    bv[k] += vv[k] * w
+                p += n
+
+
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
 _em_pass_parallel = njit(cache=True, nogil=True, fastmath=True, parallel=True)(_em_pass_py)
 _em_pass_serial = njit(cache=True, nogil=True, fastmath=True)(_em_pass_py)
+_em_pass_float = {
+    True: njit(cache=True, nogil=True, fastmath=True, parallel=True)(_em_pass_float_py),
+    False: njit(cache=True, nogil=True, fastmath=True)(_em_pass_float_py),
+}
 PARALLEL_MIN_NNZ = 4_000_000
 
 
@@ -593,7 +799,10 @@ def mlem(
     inv_s = np.concatenate([inv_s, np.zeros(PAD, np.float32)])
     image = (lam * s).astype(np.float32)
     parallel = system.nnz >= PARALLEL_MIN_NNZ and numba.get_num_threads() > 1
-    em_pass = _em_pass_parallel if parallel else _em_pass_serial
+    if system.vals.dtype == np.float32:
+        em_pass = _em_pass_float[parallel]
+    else:
+        em_pass = _em_pass_parallel if parallel else _em_pass_serial
     chunks = max(1, min(n, 4 * numba.get_num_threads())) if parallel else 1
     bounds = _chunk_bounds(row_nnz, chunks)
     back = np.zeros((bounds.size - 1, npix + PAD), dtype=np.float32)
