@@ -676,26 +676,33 @@ def _em_pass_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, b
                 p += n
 
 
-def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
+def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back,
+                      scratch_len):  # fmt: skip
     """_em_pass_py for float32 values (the same fused pass: an event's forward projection, then
     its back projection while its values are still in L1; one back array per chunk of events,
-    summed in _update)."""
+    summed in _update). The forward products go to a scratch row summed once per event: a sum
+    per run (~36 values) chained each run's horizontal add to the next run's (15 % slower)."""
     for c in prange(bounds.size - 1):
         b = back[c]
         b[:] = 0.0
+        prod = np.empty(scratch_len, dtype=np.float32)
         for i in range(bounds[c], bounds[c + 1]):
             if not active[i]:
                 continue
-            f = np.float32(0.0)
-            p = val_ptr[i]
+            p0 = val_ptr[i]
+            p = p0
             for s in range(seg_ptr[i], seg_ptr[i + 1]):
                 j0 = seg_pix[s]
                 n = _padded(seg_len[s])
                 lv = lam[j0 : j0 + n]
                 vv = vals[p : p + n]
+                pv = prod[p - p0 : p - p0 + n]
                 for k in range(n):
-                    f += vv[k] * lv[k]
+                    pv[k] = vv[k] * lv[k]
                 p += n
+            f = np.float32(0.0)
+            for k in range(p - p0):
+                f += prod[k]
             if not (f > TINY):
                 active[i] = False
                 continue
@@ -719,6 +726,8 @@ _em_pass_float = {
     False: njit(cache=True, nogil=True, fastmath=True)(_em_pass_float_py),
 }
 PARALLEL_MIN_NNZ = 4_000_000
+CHUNKS_PER_THREAD = 4
+DYNAMIC_CHUNKS = True
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -800,16 +809,22 @@ def mlem(
     image = (lam * s).astype(np.float32)
     parallel = system.nnz >= PARALLEL_MIN_NNZ and numba.get_num_threads() > 1
     if system.vals.dtype == np.float32:
-        em_pass = _em_pass_float[parallel]
+        scratch_len = int(row_nnz.max())
+
+        def em_pass(*args):
+            _em_pass_float[parallel](*args, scratch_len)
     else:
         em_pass = _em_pass_parallel if parallel else _em_pass_serial
-    chunks = max(1, min(n, 4 * numba.get_num_threads())) if parallel else 1
+    chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1
     bounds = _chunk_bounds(row_nnz, chunks)
     back = np.zeros((bounds.size - 1, npix + PAD), dtype=np.float32)
     done = 0
     for _ in range(int(iterations)):
-        em_pass(lam, active, system.seg_ptr, system.seg_pix, system.seg_len, system.val_ptr,
-                 system.vals, bounds, back)  # fmt: skip
+        # chunks handed out one at a time: on a shared machine a thread that gets less of a
+        # core takes fewer chunks instead of holding up the pass
+        with numba.parallel_chunksize(1 if DYNAMIC_CHUNKS else 0):
+            em_pass(lam, active, system.seg_ptr, system.seg_pix, system.seg_len,
+                    system.val_ptr, system.vals, bounds, back)  # fmt: skip
         used = int(active.sum())
         if used == 0:
             lam[:] = 0.0

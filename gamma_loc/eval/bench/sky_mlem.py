@@ -1,11 +1,14 @@
 """Benchmark ``mlem_10k_cones_2deg_30it``: list-mode MLEM of 10,000 cones on the 2-deg 4pi grid.
 
 Cones: 10,000 imaged Cs-137 events of the Monte Carlo camera (fixed seed), built once outside the
-timings. Ours: system matrix (:func:`build_system_matrix`) + 30 iterations (:func:`mlem`), numba.
-Reference: the same model in plain numpy - t_ij from ``arccos`` of the dot products in blocks of
-cones, kept where within the same cutoff, then 30 iterations of ``np.add.reduceat`` forward and
-``np.bincount`` back projections - on the same cones and sensitivity. Both timings include the
-system matrix. ``quick`` runs 3 reference iterations and scales them to 30 (said in the note).
+timings. Ours: system matrix (:func:`build_system_matrix`, float32 values) + 30 iterations
+(:func:`mlem`), numba. Reference: the same model in plain numpy - t_ij from ``arccos`` of the dot
+products in blocks of cones, kept where within the same cutoff, then 30 iterations of
+``np.add.reduceat`` forward and ``np.bincount`` back projections - on the same cones and
+sensitivity. Both timings include the system matrix. The note gives the CPU seconds of the build
+and of the iterations, the old uint8 kernel's figures, and the largest per-pixel relative
+difference of each image from the reference (the contract: < 1e-4). ``quick`` runs 3 reference
+iterations and scales them to 30, and compares images after 3 iterations (said in the note).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from gamma_loc.imaging.sensitivity import analytic_sensitivity
 from gamma_loc.imaging.sky_grid import SkyGrid
 
 NAME = "mlem_10k_cones_2deg_30it"
-TARGET_S = 0.5  # DESIGN.md section 8
+TARGET_S = 0.25  # DESIGN.md section 8 (issue 18)
 N_CONES = 10_000
 ITERATIONS = 30
 
@@ -109,17 +112,23 @@ def run(quick: bool) -> BenchResult:
     cutoff = config.kernel_cutoff_sigma
     result = {}
 
-    def ours() -> None:
-        system = build_system_matrix(cones, grid, cutoff, True)
-        result["ours"] = mlem(system, s, ITERATIONS)
+    def ours(value_dtype: type = np.float32, iterations: int = ITERATIONS) -> None:
+        c0 = time.process_time()
+        system = build_system_matrix(cones, grid, cutoff, True, value_dtype)
+        c1 = time.process_time()
+        result["image"] = mlem(system, s, iterations).image.reshape(-1).astype(np.float64)
+        result["cpu"] = (c1 - c0, time.process_time() - c1)
         result["nnz"] = system.nnz
+        result["bytes"] = system.vals.nbytes + system.seg_pix.nbytes + system.seg_len.nbytes
 
     t_ours = median_time(ours, repeats=3 if quick else 7, warmup=1)
     # CPU seconds of one run (all threads): on a loaded shared machine the wall time says more
     # about the neighbours than about us
-    c0 = time.process_time()
     ours()
-    cpu_ours = time.process_time() - c0
+    cpu_build, cpu_iter = result["cpu"]
+    matrix_mb = result["bytes"] / 1e6
+    t_old = median_time(lambda: ours(np.uint8), repeats=1 if quick else 3, warmup=1)
+    cpu_old = sum(result["cpu"])
 
     t0 = time.perf_counter()
     row_ptr, cols, vals = reference_system_matrix(cones, grid, cutoff)
@@ -132,22 +141,21 @@ def run(quick: bool) -> BenchResult:
     t_iter = (time.perf_counter() - t0) / ref_iters
     t_ref = t_build + ITERATIONS * t_iter
 
-    ours_img = result["ours"].image.reshape(-1).astype(np.float64)
+    rel = {}
+    for value_dtype in (np.float32, np.uint8):
+        ours(value_dtype, ref_iters)
+        rel[value_dtype] = float(np.max(np.abs(result["image"] - ref_image) / ref_image))
     note = (
         f"{len(cones)} MC cones, {grid.rows}x{grid.cols} grid, {result['nnz'] / 1e6:.1f} M "
-        f"non-zeros (uint8 values, runs padded to 8), numba threads "
-        f"{numba.get_num_threads()}, {cpu_ours:.2f} CPU-s per run (all threads), "
-        f"load average {os.getloadavg()[0]:.1f}; both timings include the system matrix "
+        f"non-zeros (float32 values in runs padded to 8, {matrix_mb:.0f} MB), numba threads "
+        f"{numba.get_num_threads()}, CPU-s per run (all threads) {cpu_build:.2f} build + "
+        f"{cpu_iter:.2f} iterations, load average {os.getloadavg()[0]:.1f}; old uint8 kernel "
+        f"{t_old:.2f} s ({cpu_old:.2f} CPU-s); both timings include the system matrix "
         f"(reference: {t_build:.2f} s build + {t_iter:.3f} s/iteration"
         + (f", {ref_iters} iterations scaled to {ITERATIONS}" if ref_iters != ITERATIONS else "")
-        + ")"
+        + f"); largest per-pixel relative difference from the reference after {ref_iters} "
+        f"iterations: {rel[np.float32]:.1e} (uint8 kernel {rel[np.uint8]:.1e})"
     )
-    if ref_iters == ITERATIONS:
-        corr = float(np.corrcoef(ours_img, ref_image)[0, 1])
-        peak_ours = grid.directions[np.argmax(ours_img / grid.solid_angles)]
-        peak_ref = grid.directions[np.argmax(ref_image / grid.solid_angles)]
-        sep = float(np.degrees(np.arccos(np.clip(peak_ours @ peak_ref, -1, 1))))
-        note += f"; images agree: correlation {corr:.4f}, peaks {sep:.1f} deg apart"
     return BenchResult(
         name=NAME, value=t_ours, unit="s", reference_value=t_ref, target=TARGET_S, note=note
     )
