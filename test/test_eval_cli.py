@@ -27,6 +27,27 @@ def test_eval_active_writes_table_json_and_figures(tmp_path):
     lines = (out / "table2_trials.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["mode"] == "4"
     assert (out / "trajectories_trial0.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (out / "table2_trials.partial.jsonl").exists()  # complete: the final file only
+
+
+def _fails_on_the_third(task: int) -> dict:
+    if task == 2:
+        raise KeyboardInterrupt  # Ctrl-C in the middle of a campaign
+    return {"trial": task}
+
+
+def test_an_interrupted_campaign_keeps_the_finished_records(tmp_path):
+    import pytest
+
+    from gamma_loc.cli.eval import _saver
+    from gamma_loc.eval.campaign import run_tasks
+
+    partial = tmp_path / "table2_trials.partial.jsonl"
+    partial.write_text('{"trial": "of an older run"}\n')
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks(_fails_on_the_third, range(5), 1, progress=False, on_result=_saver(partial))
+    got = [json.loads(line) for line in partial.read_text().splitlines()]
+    assert got == [{"trial": 0}, {"trial": 1}]
 
 
 def test_eval_passive_on_a_small_scenario(tmp_path):

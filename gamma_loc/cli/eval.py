@@ -71,6 +71,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _saver(path: Path):
+    """``on_result`` for :func:`run_tasks`: each record appended as it finishes, so that an
+    interrupted campaign on a loaded machine keeps what it measured (summarise the file with the
+    campaign's ``summarize``)."""
+    path.unlink(missing_ok=True)
+
+    def keep(_i: int, record: dict) -> None:
+        with path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    return keep
+
+
 def _write_jsonl(path: Path, records: list[dict]) -> None:
     with path.open("w") as f:
         for r in records:
@@ -131,9 +144,12 @@ def run_active(args: argparse.Namespace, out: Path) -> dict:
         f"scenario {scenario.name}",
         file=sys.stderr,
     )
+    partial = out / "table2_trials.partial.jsonl"
     records, timing = run_tasks(
-        active.run_trial, tasks, args.jobs, active.warmup, "Table II", not args.no_progress
-    )
+        active.run_trial, tasks, args.jobs, active.warmup, "Table II", not args.no_progress,
+        on_result=_saver(partial),
+    )  # fmt: skip
+    partial.unlink()
     summary = active.summarize(records, modes)
     summary["settings"] = _settings_dict(settings)
     summary["timing"] = timing.as_dict()
@@ -186,10 +202,12 @@ def run_passive(args: argparse.Namespace, out: Path) -> dict:
     for t in tests:
         m = {iso: models[(iso, float(t.world.background_cps))] for iso in t.isotopes}
         tasks += [passive.PassiveTask(t.file, i, settings, m) for i in range(args.trials)]
+    partial = out / "table1_trials.partial.jsonl"
     records, timing = run_tasks(
         passive.run_passive_trial, tasks, args.jobs, passive.warmup, "Table I",
-        not args.no_progress,
+        not args.no_progress, on_result=_saver(partial),
     )  # fmt: skip
+    partial.unlink()
     summary = passive.summarize(records)
     summary["settings"] = _settings_dict(settings)
     summary["count_models"] = {f"{k[0]}@{k[1]:g}cps": asdict(v) for k, v in models.items()}
