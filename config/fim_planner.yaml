@@ -30,6 +30,8 @@ fim_planner:
     camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # base_link -> gamma_camera
     map_wait: 5.0                # wall s to wait for the map of a dwell
     map_frame: map
+    tf_hold_s: 5.0     # s a moving TF edge (a slow map -> odom) is held past its newest sample
+    tf_wait_s: 20.0    # s an odometry stamp waits for TF, then its pose is dropped
     state_file: ~/.ros/gamma_loc/fim_planner_state.json   # '' disables persistence
     restore: true
     state_period: 1.0

@@ -36,4 +36,6 @@ mlem_imager:
     base_frame: base_link        # the mount hangs from it
     publish_mount: false         # own the mount: latch it on /tf_static (up --sim sets true)
     map_frame: map
+    tf_hold_s: 5.0     # s a moving TF edge (a slow map -> odom) is held past its newest sample
+    tf_wait_s: 20.0    # s an odometry stamp waits for TF, then its pose is dropped
     diagnostics_period: 1.0

@@ -17,6 +17,8 @@ radiation_mapper:
     voxels_min_period: 2.0                      # s: at most one voxel cloud per 2 s (0: each update)
     voxels_change_only: true                    # an unchanged cloud is not resent
     map_frame: map
+    tf_hold_s: 5.0     # s a moving TF edge (a slow map -> odom) is held past its newest sample
+    tf_wait_s: 20.0    # s an odometry stamp waits for TF, then its pose is dropped
     snapshot_path: ~/.ros/gamma_loc/radiation_map.npz   # '' disables persistence
     restore: true
     image_topic: /gamma_camera/image

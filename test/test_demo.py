@@ -9,6 +9,7 @@ import pytest
 from ros_harness import run_cli
 
 from msg_adapters.bag import bag_topics, read_messages
+from msg_adapters.bag_config import read_bag_config
 
 pytestmark = pytest.mark.ros
 
@@ -47,6 +48,13 @@ def test_short_demo_localizes_the_source_through_the_real_processes(tmp_path):
         "/mission/state",
     ):
         assert topic in names, names
+    # What a replay needs is in the bag, from the running nodes, as `gamma-loc record` stores it
+    cfg, problems = read_bag_config(out / "run.mcap")
+    assert not problems and not cfg.missing(), (problems, cfg.values)
+    assert sorted(summary["bag_config"]) == sorted(cfg.values)
+    assert cfg.values["bounds"] == pytest.approx([0.0, 0.0, 0.0, 6.0, 5.0, 3.0])  # demo_short
+    assert cfg.values["isotopes"] == ["Cs-137"] and cfg.values["voxel_size"] > 0
+    assert cfg.origin["bounds"] == "/radiation_mapper bounds"
     goals = list(read_messages(out / "run.mcap", ["/goal_pose"]))
     # One goal between each two waypoints, but for the start: when the first dwell's image comes
     # late (a cold cache on a fresh clone: 6.5 s to image it), the camera's next dwell at the

@@ -49,3 +49,57 @@ def test_tf_from_sim_robot_places_the_camera_in_map(ros_node):
     # ... but the camera pose the core gets is map -> base_link (the start) x the TF mount
     expected = pose_from_xyz_rpy([*START, 0.0, 0.0, 0.4]) @ MOUNT @ invert_pose(core_mount)
     np.testing.assert_allclose(got[-1][1], expected, atol=1e-6)
+
+
+TF_NODES = ("mlem_imager", "radiation_mapper", "fim_planner")
+
+
+def test_tf_times_are_read_only_parameters_with_ranges_in_every_tf_node_and_shipped_file():
+    import yaml
+
+    from gamma_loc.errors import InputError
+    from gamma_loc.tooling.node_graph import default_params_file
+    from gamma_loc.tooling.params_check import check_node_values, declared
+
+    specs = declared(TF_NODES)
+    for node in TF_NODES:
+        shipped = yaml.safe_load(default_params_file(node).read_text())[node]["ros__parameters"]
+        for name in ("tf_hold_s", "tf_wait_s"):
+            spec = specs[node][name]
+            assert spec.read_only and spec.range is not None, (node, spec)
+            assert shipped[name] == spec.default, (node, name)  # the file says what runs
+        with pytest.raises(InputError, match=rf"{node}\.tf_hold_s: 0.0 is outside"):
+            check_node_values("p.yaml", node, {"tf_hold_s": 0.0}, specs)
+        with pytest.raises(InputError, match=rf"{node}\.tf_wait_s: -1.0 is outside"):
+            check_node_values("p.yaml", node, {"tf_wait_s": -1.0}, specs)
+
+
+def test_tf_wait_parameter_reaches_the_pose_input(ros_node):
+    """tf_wait_s 0: /odom in a frame TF never links to map is taken as in map at once (with
+    the default 20 s of stamp time it would wait; the stamps here span under 6 s)."""
+    from builtin_interfaces.msg import Time
+
+    from gamma_loc.geometry import make_pose
+    from msg_adapters.qos import sensor_qos
+    from msg_adapters.transforms import matrix_to_odometry
+
+    got: list = []
+    params = {"tf_hold_s": 0.5, "tf_wait_s": 0.0}
+    pose_input = CameraPoseInput(
+        ros_node, "/odom_tf_wait", lambda t, p: got.append((t, p)), np.eye(4), params=params
+    )
+    pub = ros_node.create_publisher(Odometry, "/odom_tf_wait", sensor_qos(50))
+    k = 0
+
+    def publish_and_check() -> bool:
+        nonlocal k
+        if k < 500:
+            t = 100.0 + 0.01 * k
+            stamp = Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+            pub.publish(matrix_to_odometry(make_pose([1.0, 2.0, 0.5]), "odom_x", stamp=stamp))
+            k += 1
+        return len(got) >= 3
+
+    assert spin_until(ros_node, publish_and_check, 60.0), pose_input.status()
+    assert pose_input.status()["pose_source"] == "odometry"
+    np.testing.assert_allclose(got[-1][1][:3, 3], [1.0, 2.0, 0.5], atol=1e-9)

@@ -5,7 +5,10 @@ Starts the simulated camera (``gamma-loc sim-camera`` following ``/odom``), ``ca
 simulated time: this process publishes ``/clock`` ``--speed`` times faster than the wall clock and
 every node runs with ``use_sim_time``. While the planner digests a dwell (from the dwell record to
 its next goal) the clock holds, so processing latency does not pass as mission time. Everything on
-the graph is recorded to ``run.mcap`` (log times on the simulated clock). At the end it writes
+the graph is recorded to ``run.mcap`` (log times on the simulated clock), and, as ``gamma-loc
+record`` does, the nodes' mount, bounds, voxel size and isotopes on ``/gamma_loc/config``
+(``gamma_loc.tooling.config_store``), so ``gamma-loc map run.mcap`` and ``up --replay`` need no
+flag. At the end it writes
 
 - ``summary.json``: success (the mission converged and the estimate is within 10 cm of a true
   source), stop reason, error_m, waypoints, dwell_s, distance_m, sources, and run facts;
@@ -321,7 +324,6 @@ class Monitor:
     gate: ClockGate
     state: dict[str, str] = field(default_factory=dict)
     state_count: int = 0
-    odom: list[tuple[float, ...]] = field(default_factory=list)  # x y z qx qy qz qw
     estimates: list[Any] = field(default_factory=list)  # SourceEstimate, most confident first
     bad_estimates: int = 0  # source tables that could not be read
     dwell_records: int = 0
@@ -357,8 +359,6 @@ class Monitor:
     def on_odom(self, msg) -> None:
         from msg_adapters.stamps import to_sec
 
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        self.odom.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
         v = msg.twist.twist.linear
         standing = abs(v.x) + abs(v.y) + abs(v.z) == 0.0
         if not standing:
@@ -476,6 +476,7 @@ class GraphRun:
     died: str | None = None  # why the mission did not run to its end
     sim_s: float = 0.0  # simulated seconds of mission (SIM_T0 not counted)
     bag: dict[str, Any] = field(default_factory=dict)  # the recorder's summary
+    config_keys: list[str] = field(default_factory=list)  # stored on /gamma_loc/config
 
     def __post_init__(self) -> None:
         limit = _imager_value(self.setup, "settle_time") + _imager_value(self.setup, "max_dwell")
@@ -484,6 +485,7 @@ class GraphRun:
     def run(self) -> None:
         from rosgraph_msgs.msg import Clock
 
+        from gamma_loc.tooling.config_store import store_config
         from gamma_loc.tooling.recorder import Recorder
         from gamma_loc.tooling.ros_context import ros_session
 
@@ -510,6 +512,7 @@ class GraphRun:
                     _progress(f"graph up after {wall:.1f} s; mission starts")
                     self.died = self._mission(session, clock, recorder)
                 self.sim_s = clock.seconds - SIM_T0
+                self.config_keys = store_config(session, recorder)  # as `record` does
             finally:
                 recorder.close()
             self.bag = recorder.summary()
@@ -567,16 +570,19 @@ class GraphRun:
         return None
 
 
-def camera_path(odom: np.ndarray, mount) -> np.ndarray:
-    """Camera positions (n, 3) from odometry rows (x y z qx qy qz qw) and the camera mount."""
-    from gamma_loc.geometry import make_pose, pose_from_xyz_rpy, quaternion_to_matrix
+def camera_path(bag: Path, mount) -> np.ndarray:
+    """Camera positions (n, 3) in map from the run's bag: its /odom through its TF, as the nodes
+    posed the camera (msg_adapters.tf.bag_camera_poses; without TF, /odom x ``mount``)."""
+    from gamma_loc.geometry import pose_from_xyz_rpy
+    from msg_adapters.bag import BagError
+    from msg_adapters.tf import bag_camera_poses
 
     m = np.asarray(mount, dtype=float)
-    t_base_camera = m if m.shape == (4, 4) else pose_from_xyz_rpy(m)
-    out = [
-        (make_pose(row[:3], quaternion_to_matrix(row[3:])) @ t_base_camera)[:3, 3] for row in odom
-    ]
-    return np.array(out).reshape(-1, 3)
+    try:
+        found = bag_camera_poses(bag, "/odom", m if m.shape == (4, 4) else pose_from_xyz_rpy(m))
+    except BagError:
+        return np.zeros((0, 3))
+    return np.array([found.poses[t][:3, 3] for t in sorted(found.poses)]).reshape(-1, 3)
 
 
 def _sources_found(estimates: list[Any], truths: np.ndarray) -> list[dict[str, Any]]:
@@ -648,16 +654,17 @@ def _finish(args, setup: DemoSetup, run: GraphRun, killed: list[str], wall_s: fl
         "killed": killed,
         "map_voxels": _write_map(out),
         "bag": run.bag,
+        "bag_config": run.config_keys,
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
-    _mission_png(out / "mission.png", setup, run.mon, summary, _waypoints(out))
+    _mission_png(out / "mission.png", setup, summary, _waypoints(out))
     return summary
 
 
-def _mission_png(path: Path, setup: DemoSetup, mon: Monitor, summary: dict, waypoints) -> None:
+def _mission_png(path: Path, setup: DemoSetup, summary: dict, waypoints) -> None:
     from gamma_loc.eval.mission_figure import mission_figure
 
-    traj = camera_path(np.array(mon.odom).reshape(-1, 7), setup.scenario.camera_mount)
+    traj = camera_path(path.parent / "run.mcap", setup.scenario.camera_mount)
     best = summary["sources"][:1]
     est = np.array([[s["x"], s["y"], s["z"]] for s in best]).reshape(-1, 3)
     error_m = summary["error_m"] if summary["error_m"] is not None else math.inf

@@ -1,7 +1,9 @@
 """``gamma-loc map BAG [--json] [--out DIR]``: offline passive mapping of a recorded bag.
 
-Reads ``/gamma_camera/events`` (PointCloud2, DESIGN.md s.4) and ``/odom`` from a rosbag2 / MCAP
-bag, finds the dwells from the odometry (``gamma_loc.imaging.dwells``: the robot stood still),
+Reads ``/gamma_camera/events`` (PointCloud2, DESIGN.md s.4), ``/odom``, ``/tf`` and ``/tf_static``
+from a rosbag2 / MCAP bag, poses the camera in ``map`` at each odometry stamp from TF as the nodes
+do (``msg_adapters.tf.bag_camera_poses``; without TF, the odometry taken as in ``map`` x the
+mount), finds the dwells from those poses (``gamma_loc.imaging.dwells``: the robot stood still),
 images each dwell per isotope (``gamma_loc.imaging.pipeline``), updates one Algorithm 1 map per
 isotope, and writes into DIR: ``map.npz`` (the radiation_mapper snapshot format), ``map.ply``
 (voxels coloured by probability) and ``map.png`` (top and side views, sources, trajectory).
@@ -80,6 +82,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--events-topic", default="/gamma_camera/events")
     parser.add_argument("--odom-topic", default="/odom")
+    parser.add_argument(
+        "--map-frame",
+        default=None,
+        help="frame the map is in: camera poses from the bag's TF map -> ... -> --camera-frame, "
+        "else the odometry taken as in it (default: the bag's config, else map)",
+    )
+    parser.add_argument("--camera-frame", default="gamma_camera",
+                        help="the camera's TF frame (gamma_camera)")  # fmt: skip
     parser.add_argument("--settle", type=_in_range(0.0, 600.0), default=1.0,
                         help="seconds still before a dwell starts (1)")  # fmt: skip
     parser.add_argument("--min-dwell", type=_in_range(0.0, 3600.0), default=5.0,
@@ -139,16 +149,9 @@ def _box(args, positions: np.ndarray, scenario_bounds) -> tuple[np.ndarray, np.n
     return lo, hi
 
 
-def _read_bag(args) -> tuple[list, np.ndarray, dict]:
-    """Dwells, the odometry trajectory (n, 3) and bookkeeping, from the bag."""
-    from gamma_loc.geometry import pose_from_xyz_rpy
-    from gamma_loc.imaging.dwells import DwellConfig, DwellTracker
-    from msg_adapters.bag import BagError, bag_topics, read_messages
-    from msg_adapters.events import pointcloud2_to_hits
-    from msg_adapters.stamps import to_sec
-    from msg_adapters.transforms import odometry_to_matrix
+def _check_topics(bag: Path, args) -> None:
+    from msg_adapters.bag import BagError, bag_topics
 
-    bag = Path(args.bag)
     try:
         topics = {t.name: t for t in bag_topics(bag)}
     except BagError as err:
@@ -162,6 +165,41 @@ def _read_bag(args) -> tuple[list, np.ndarray, dict]:
             raise InputError(bag, f"has no {name} topic (topics: {', '.join(sorted(topics))})")
         if topics[name].type_name != type_name:
             raise InputError(bag, f"{name} is {topics[name].type_name}, expected {type_name}")
+
+
+def _camera_poses(bag: Path, args):
+    """The camera poses from the bag's TF and odometry (msg_adapters.tf.BagPoses) and the lines
+    that say how they were made, for stderr."""
+    from gamma_loc.geometry import pose_from_xyz_rpy
+    from msg_adapters.tf import bag_camera_poses
+
+    mount = pose_from_xyz_rpy(args.camera_mount)
+    camera_frame = "" if args.mount_given else args.camera_frame  # the flag beats TF's mount
+    found = bag_camera_poses(bag, args.odom_topic, mount, args.map_frame, camera_frame)
+    c = found.made_by.counters
+    lines = [f"{bag}: {line}" for line in c.notes]
+    lines.append(f"{bag}: camera poses in {args.map_frame}: {c.from_tf} through TF, "
+                 f"{c.from_odometry} from {args.odom_topic} alone, {c.dropped} dropped")
+    return found, lines
+
+
+def _read_bag(args) -> tuple[list, np.ndarray, dict, list[str]]:
+    """Dwells, the camera trajectory in the map frame (n, 3), bookkeeping and the lines that say
+    how the camera was posed, from the bag: the poses first (all of TF, then the odometry), then
+    the events, each message handed to the dwell tracker in the order it was logged."""
+    from gamma_loc.geometry import invert_pose
+    from gamma_loc.imaging.dwells import DwellConfig, DwellTracker
+    from msg_adapters.bag import BagError, read_messages
+    from msg_adapters.events import pointcloud2_to_hits
+
+    bag = Path(args.bag)
+    _check_topics(bag, args)
+    try:
+        found, lines = _camera_poses(bag, args)
+    except BagError as err:
+        raise InputError(bag, str(err).removeprefix(f"{bag}: ")) from err
+    mount = found.made_by.current_mount
+    unmount = invert_pose(mount)
     tracker = DwellTracker(
         DwellConfig(
             settle_time=args.settle,
@@ -169,37 +207,43 @@ def _read_bag(args) -> tuple[list, np.ndarray, dict]:
             min_cones=10_000_000,  # offline: one dwell per stop (split only by --max-dwell)
             min_duration=args.min_dwell,
         ),
-        camera_mount=pose_from_xyz_rpy(args.camera_mount),
+        camera_mount=mount,
     )
-    dwells = []
-    trajectory = []
-    stats = {"events_messages": 0, "odom_messages": 0, "malformed_messages": 0}
+    dwells, trajectory, odometry, k = [], [], found.odometry, 0
+
+    def odometry_until(t_log: float) -> None:  # the odometry logged up to t_log, in order
+        nonlocal dwells, k
+        while k < len(odometry) and odometry[k][0] <= t_log:
+            t = odometry[k][1]
+            k += 1
+            camera = found.poses.get(t)
+            if camera is not None:  # None: no transform covered it (counted: dropped)
+                trajectory.append(camera[:3, 3].copy())
+                dwells += tracker.add_odometry(t, camera @ unmount)
+
+    # malformed: unreadable odometry, transforms and event clouds, each skipped
+    stats = {"events_messages": 0, "odom_messages": len(odometry),
+             "malformed_messages": found.bad_messages}  # fmt: skip
     try:
-        for topic, msg, t_ns in read_messages(bag, list(want)):
-            if topic == args.odom_topic:
-                stats["odom_messages"] += 1
-                t = to_sec(msg.header.stamp) or t_ns * 1e-9
-                try:
-                    pose = odometry_to_matrix(msg)
-                except ValueError:
-                    stats["malformed_messages"] += 1
-                    continue
-                trajectory.append(pose[:3, 3].copy())
-                dwells += tracker.add_odometry(t, pose)
-            else:
-                stats["events_messages"] += 1
-                try:
-                    hits = pointcloud2_to_hits(msg)
-                except ValueError:
-                    stats["malformed_messages"] += 1
-                    continue
-                dwells += tracker.add_events(hits)
+        for _, msg, t_ns in read_messages(bag, [args.events_topic]):
+            odometry_until(t_ns)
+            stats["events_messages"] += 1
+            try:
+                hits = pointcloud2_to_hits(msg)
+            except ValueError:
+                stats["malformed_messages"] += 1
+                continue
+            dwells += tracker.add_events(hits)
     except BagError as err:
         raise InputError(bag, str(err).removeprefix(f"{bag}: ")) from err
+    odometry_until(np.inf)
     dwells += tracker.flush()
+    c = found.made_by.counters
+    stats.update(poses_from_tf=c.from_tf, poses_from_odometry=c.from_odometry,
+                 poses_dropped=c.dropped)  # fmt: skip
     stats["unused_events"] = int(tracker.unused_events)
     stats["short_stops"] = int(tracker.discarded)
-    return dwells, np.array(trajectory).reshape(-1, 3), stats
+    return dwells, np.array(trajectory).reshape(-1, 3), stats, lines
 
 
 MAP_DEFAULTS = {
@@ -227,6 +271,9 @@ def _apply_bag_config(args) -> list[str]:
         "voxel_size": args.voxel is not None,
         "isotopes": args.isotopes is not None,
     }
+    args.mount_given = given["camera_mount"]
+    if args.map_frame is None:
+        args.map_frame = cfg.values.get("map_frame") or "map"
     for key in [k for k, g in given.items() if g]:
         cfg.values.pop(key, None)
         cfg.origin.pop(key, None)
@@ -287,8 +334,8 @@ def run(args: argparse.Namespace) -> int:
 
     config_lines = _apply_bag_config(args)
     named = _named_isotopes(args.isotopes)
-    dwells, trajectory, stats = _read_bag(args)
-    for line in config_lines:  # the bag is readable: say what it was read with
+    dwells, trajectory, stats, pose_lines = _read_bag(args)
+    for line in config_lines + pose_lines:  # the bag is readable: say what it was read with
         print(line, file=sys.stderr)
     bag = Path(args.bag)
     if not dwells:

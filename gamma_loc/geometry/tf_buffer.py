@@ -62,7 +62,8 @@ class TransformBuffer:
         if not buf.add(float(t), tr):
             self.rejected += 1
             return False
-        buf.trim_before(float(t) - self.history_s)
+        if np.isfinite(self.history_s):  # inf: keep everything (a whole bag, read offline)
+            buf.trim_before(float(t) - self.history_s)
         return True
 
     def _makes_cycle(self, parent: str, child: str) -> bool:
@@ -154,8 +155,9 @@ class CameraPoses:
     """``(t, T_map_camera)`` samples from odometry and TF; see the module docstring.
 
     ``mount``: ``T_base_camera`` used when TF does not connect ``camera_frame`` (the
-    ``camera_mount`` parameter). Feed :meth:`add_transform` and :meth:`add_odometry`, take the
-    resolved samples from :meth:`ready`.
+    ``camera_mount`` parameter; ``camera_frame`` '': always, whatever TF's mount). Feed
+    :meth:`add_transform` and :meth:`add_odometry`, take the resolved samples from :meth:`ready`.
+    ``history_s``: how much TF and odometry is kept (inf offline: a whole bag, read up front).
     """
 
     def __init__(
@@ -165,10 +167,11 @@ class CameraPoses:
         mount: np.ndarray | None = None,
         tolerance_s: float = 0.5,
         max_wait_s: float = 1.0,
+        history_s: float = 30.0,
     ) -> None:
         self.map_frame, self.camera_frame = map_frame, camera_frame
         self.mount = np.eye(4) if mount is None else np.asarray(mount, dtype=np.float64)
-        self.tf = TransformBuffer(tolerance_s=tolerance_s)
+        self.tf = TransformBuffer(tolerance_s=tolerance_s, history_s=history_s)
         self.max_wait_s = float(max_wait_s)
         self.counters = PoseCounters()
         self._pending: deque[tuple[float, str, str]] = deque()  # (t, odom frame, base frame)
@@ -193,7 +196,8 @@ class CameraPoses:
         buf = self._odometry.setdefault(child, PoseBuffer(max_gap_s=self.tf.tolerance_s))
         if not buf.add(float(t), pose):
             return
-        buf.trim_before(float(t) - self.tf.history_s)
+        if np.isfinite(self.tf.history_s):
+            buf.trim_before(float(t) - self.tf.history_s)
         self._first_odometry = min(self._first_odometry, float(t))
         if not self.tf.add(frame, child, t, pose):
             self.tf.rejected -= 1  # the same sample from /tf already, or TF's own parent: fine
@@ -202,56 +206,88 @@ class CameraPoses:
             self._pending.append((float(t), frame, child))
 
     def _resolve(self, t: float, frame: str, child: str) -> np.ndarray | None:
-        pose = self._resolve_camera(t, frame, child)
-        if pose is not None:
-            mount, known = self.tf.lookup(child, self.camera_frame, [t])
-            self.current_mount = mount[0] if known[0] else self.mount
-        return pose
-
-    def _resolve_camera(self, t: float, frame: str, child: str) -> np.ndarray | None:
-        if self.tf.can_transform(self.map_frame, self.camera_frame):
-            pose, ok = self.tf.lookup(self.map_frame, self.camera_frame, [t])
-            if ok[0]:
-                self._note(f"camera pose from TF: {self.map_frame} -> ... -> {self.camera_frame}")
-                self.counters.from_tf += 1
-                self.counters.source = "tf"
-                return pose[0]
+        got = self._resolve_many(np.array([float(t)]), frame, child)
+        if got is None or not got[1][0]:
             return None
+        poses, _, mounts, source = got
+        self._count(source, 1)
+        self.current_mount = mounts[0]
+        return poses[0]
+
+    def _count(self, source: str, n: int) -> None:
+        if source == "tf":
+            self.counters.from_tf += n
+        else:
+            self.counters.from_odometry += n
+        self.counters.source = source
+
+    def _resolve_many(
+        self, times: np.ndarray, frame: str, child: str
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str] | None:
+        """(T_map_camera (n, 4, 4), known (n,), T_base_camera used (n, 4, 4), 'tf' | 'odometry')
+        at ``times`` for odometry in ``frame`` of ``child``; None: wait, TF may still come."""
+        mount, known = self.tf.lookup(child, self.camera_frame, times)
+        mounts = np.where(known[:, None, None], mount, self.mount)
+        if self.tf.can_transform(self.map_frame, self.camera_frame):
+            self._note(f"camera pose from TF: {self.map_frame} -> ... -> {self.camera_frame}")
+            pose, ok = self.tf.lookup(self.map_frame, self.camera_frame, times)
+            return pose, ok, mounts, "tf"
         if self.tf.can_transform(self.map_frame, child):
-            pose, ok = self.tf.lookup(self.map_frame, child, [t])
-            if not ok[0]:
-                return None
             self._note(f"TF has no {self.camera_frame}: camera pose = {child} x camera_mount")
-            self.counters.from_tf += 1
-            self.counters.source = "tf"
-            return pose[0] @ self.mount
+            pose, ok = self.tf.lookup(self.map_frame, child, times)
+            return pose @ self.mount, ok, mounts, "tf"
         if self._newest_input - self._first_odometry < self.max_wait_s:
             return None  # TF may not have been heard yet: wait before assuming there is none
-        mount, known = self.tf.lookup(child, self.camera_frame, [t])
         mount_name = "TF's mount" if known[0] else "camera_mount"
         self._note(
             f"TF does not connect {frame!r} to {self.map_frame!r}: odometry taken as in "
             f"{self.map_frame!r}, camera pose = {child} x {mount_name}"
         )
-        pos, rot, _ = self._odometry[child].at([t])
-        base = np.eye(4)
-        base[:3, :3], base[:3, 3] = rot[0], pos[0]
-        self.counters.from_odometry += 1
-        self.counters.source = "odometry"
-        return base @ (mount[0] if known[0] else self.mount)
+        pos, rot, _ = self._odometry[child].at(times)
+        base = np.repeat(np.eye(4)[None], times.size, axis=0)
+        base[:, :3, :3], base[:, :3, 3] = rot, pos
+        return base @ mounts, np.ones(times.size, dtype=bool), mounts, "odometry"
+
+    def resolve_all(self) -> list[tuple[float, np.ndarray]]:
+        """Offline, once every input has been given: what :meth:`ready` with ``final`` returns,
+        worked out for all pending samples at once (one vectorised lookup per odometry frame)."""
+        pending, out = list(self._pending), []
+        self._pending.clear()
+        last = None
+        for key in dict.fromkeys((frame, child) for _, frame, child in pending):
+            times = np.array([t for t, *fc in pending if tuple(fc) == key])
+            got = self._resolve_many(times, *key)
+            if got is None:
+                self.counters.dropped += times.size
+                continue
+            poses, ok, mounts, source = got
+            self.counters.dropped += int((~ok).sum())
+            self._count(source, int(ok.sum()))
+            out += [(float(t), pose) for t, pose in zip(times[ok], poses[ok], strict=True)]
+            if ok.any():
+                k = int(np.flatnonzero(ok)[-1])
+                if last is None or times[k] > last[0]:
+                    last = (times[k], mounts[k])
+        if last is not None:
+            self.current_mount = last[1]
+        out.sort(key=lambda sample: sample[0])
+        if out:
+            self._last_t = out[-1][0]
+        return out
 
     def _note(self, line: str) -> None:
         if line not in self._noted:
             self._noted.add(line)
             self.counters.notes.append(line)
 
-    def ready(self) -> list[tuple[float, np.ndarray]]:
-        """Samples resolved since the last call, in time order."""
+    def ready(self, final: bool = False) -> list[tuple[float, np.ndarray]]:
+        """Samples resolved since the last call, in time order; ``final``: no more input will
+        come, so what cannot be resolved now is dropped instead of waiting."""
         out: list[tuple[float, np.ndarray]] = []
         while self._pending:
             t, frame, child = self._pending[0]
             pose = self._resolve(t, frame, child)
-            if pose is None and self._newest_input - t <= self.max_wait_s + 1e-9:
+            if pose is None and not final and self._newest_input - t <= self.max_wait_s + 1e-9:
                 break  # a transform it needs may still come
             self._pending.popleft()
             if pose is None:

@@ -46,7 +46,7 @@ from msg_adapters.estimates import estimates_from_message
 from msg_adapters.mission import STATE_STATUS_NAME, goal_message, state_message
 from msg_adapters.pointcloud import PointCloudError
 from msg_adapters.stamps import to_sec
-from msg_adapters.tf import CameraPoseInput
+from msg_adapters.tf import TF_PARAMETERS, CameraPoseInput
 
 __all__ = ["PARAMETERS", "STATE_STATUS_NAME", "TOPICS", "FimPlanner", "main"]
 
@@ -96,6 +96,7 @@ PARAMETERS = [
     ParamSpec("map_wait", 5.0, "wall seconds to wait for the map that includes a dwell before "
         "deciding without it", range=(0.0, 600.0)),
     _ro("map_frame", "map", "frame of goals and estimates"),
+    *[ParamSpec(*row, read_only=True) for row in TF_PARAMETERS],
     _ro("state_file", DEFAULT_STATE_FILE, "mission history saved after each change and "
         "restored on start ('' disables)"),
     _ro("restore", True, "restore the mission from state_file on start"),
@@ -172,7 +173,7 @@ class FimPlanner(Node):
         self.create_subscription(Image, "/gamma_camera/image", on_image, inbound)
         self.create_subscription(PointCloud2, "/radiation_map/estimates", self._on_table, latched)
         self.poses = CameraPoseInput(
-            self, "/odom", self._on_pose, self.mount, p["map_frame"], true_base=True
+            self, "/odom", self._on_pose, self.mount, p["map_frame"], true_base=True, params=p
         )
         self.create_service(Trigger, "~/reset", self._on_reset)
         # Waiting for the map and publishing the state run on wall time: the latency they cover

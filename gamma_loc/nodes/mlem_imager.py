@@ -4,18 +4,17 @@ Subscribes ``/gamma_camera/events`` (PointCloud2, DESIGN.md s.4), ``/odom``, ``/
 ``/tf_static``. Camera pose = TF's ``map_frame -> ... -> camera_frame`` at each odometry stamp,
 or, where TF does not connect them, the odometry pose composed with ``camera_mount``
 ([x, y, z, roll, pitch, yaw], base_link -> gamma_camera; ``msg_adapters.tf``). With
-``publish_mount`` the node owns the mount and latches it on ``/tf_static``. A dwell starts once
-the robot has been still for ``settle_time`` and ends at
-``min_cones`` imageable events, after ``max_dwell`` seconds or when the robot moves
+``publish_mount`` the node owns the mount and latches it on ``/tf_static`` (TF times:
+``tf_hold_s``, ``tf_wait_s``). A dwell starts once the robot has been still for ``settle_time``
+and ends at ``min_cones`` imageable events, after ``max_dwell`` s or when the robot moves
 (:mod:`gamma_loc.imaging.dwells`). With ``motion: free`` it images while the robot moves instead:
 the stream is cut into slices of ``slice_s`` seconds, every event is posed with the odometry at
 its own time, and each slice is a dwell at the slice's middle pose
-(:mod:`gamma_loc.imaging.slicer`). For each configured isotope (or ``LO:HI`` keV window) the
-node then publishes the MLEM image on ``/gamma_camera/image`` (32FC1, expected counts, reliable +
-transient local, the last 16 dwells latched) and one ``/gamma_camera/dwell`` record
-(``msg_adapters.dwell``). Imaging runs on a worker thread so that
-events keep flowing while MLEM works. Malformed clouds and garbage events never stop it: they are
-counted and reported on ``/diagnostics``.
+(:mod:`gamma_loc.imaging.slicer`). For each configured isotope (or ``LO:HI`` keV window) it
+publishes the MLEM image on ``/gamma_camera/image`` (32FC1, expected counts, reliable + transient
+local, the last 16 dwells latched) and one ``/gamma_camera/dwell`` record (``msg_adapters.dwell``).
+Imaging runs on a worker thread so that events keep flowing while MLEM works. Malformed clouds and
+garbage events never stop it: they are counted and reported on ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -45,7 +44,7 @@ from gamma_loc.nodes.common import (
 )
 from msg_adapters.dwell import dwell_to_messages
 from msg_adapters.events import pointcloud2_to_hits
-from msg_adapters.tf import CameraPoseInput, publish_mount
+from msg_adapters.tf import TF_PARAMETERS, CameraPoseInput, publish_mount
 
 NODE_NAME = "mlem_imager"
 # Dwells kept latched: a mapper or planner restarted after a crash still gets every dwell made
@@ -136,6 +135,7 @@ PARAMETERS = [
     ),
     ParamSpec("map_frame", "map", "frame of the dwell record's camera pose", read_only=True),
     ParamSpec("diagnostics_period", 1.0, "seconds between /diagnostics", (0.05, 60.0)),
+    *[ParamSpec(*row, read_only=True) for row in TF_PARAMETERS],
 ]
 
 TOPICS = [
@@ -222,13 +222,14 @@ class MlemImager(Node):
             self._queue(self.core.add_events(hits))
 
     def _pose_input(self) -> None:
-        mount = pose_from_xyz_rpy(list(self.p["camera_mount"]))
-        frames = self.p["base_frame"], self.p["camera_frame"]
-        self.mount_pub = publish_mount(self, mount, *frames) if self.p["publish_mount"] else None
+        p = self.p
+        mount = pose_from_xyz_rpy(list(p["camera_mount"]))
+        frames = p["base_frame"], p["camera_frame"]
+        self.mount_pub = publish_mount(self, mount, *frames) if p["publish_mount"] else None
         self.poses = None
-        if not self.p["assume_static"]:
+        if not p["assume_static"]:
             self.poses = CameraPoseInput(
-                self, self.p["odom_topic"], self._on_pose, mount, self.p["map_frame"], frames[1]
+                self, p["odom_topic"], self._on_pose, mount, p["map_frame"], frames[1], params=p
             )
 
     def _on_pose(self, t: float, pose) -> None:
@@ -268,11 +269,8 @@ class MlemImager(Node):
     def _diagnostics(self) -> None:
         with self.lock:
             healthy, message, values = self.core.status()
-        values.update(
-            queued_dwells=str(self.jobs.qsize()),
-            imaging=str(self.busy),
-            last_error=self.last_error,
-        )
+        busy, error = str(self.busy), self.last_error
+        values.update(queued_dwells=str(self.jobs.qsize()), imaging=busy, last_error=error)
         if self.poses is not None:
             values.update(self.poses.status())
         values.update({f"last_dwell.{k}": v for k, v in self.last_dwell.items()})

@@ -43,7 +43,7 @@ from msg_adapters.estimates import estimates_message, markers_message, poses_mes
 from msg_adapters.events import pointcloud2_to_hits
 from msg_adapters.map_policy import ThrottledVoxelPublisher, VoxelThrottle
 from msg_adapters.stamps import from_sec
-from msg_adapters.tf import CameraPoseInput
+from msg_adapters.tf import TF_PARAMETERS, CameraPoseInput
 
 NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
@@ -78,6 +78,7 @@ PARAMETERS = [
         "sent when it ends (0: every update; msg_adapters.map_policy)", (0.0, 3600.0)),
     _ro("voxels_change_only", False, "voxels: a cloud equal to the last one sent is not resent"),
     _ro("map_frame", "map", "frame of the published map"),
+    *[ParamSpec(*row, read_only=True) for row in TF_PARAMETERS],
     _ro("snapshot_path", DEFAULT_SNAPSHOT,
         "map snapshot written after each dwell and reloaded on start ('' disables)"),
     _ro("restore", True, "reload the snapshot on start"),
@@ -184,8 +185,8 @@ class RadiationMapper(Node):
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
             self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
             mount = pose_from_xyz_rpy(list(self.p["mlem3d_camera_mount"]))
-            frame = self.p["map_frame"]
-            self.poses = CameraPoseInput(self, odom, self.core.add_pose, mount, frame)
+            frame, p = self.p["map_frame"], self.p
+            self.poses = CameraPoseInput(self, odom, self.core.add_pose, mount, frame, params=p)
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
