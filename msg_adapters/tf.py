@@ -200,6 +200,7 @@ class BagPoses:
     odometry: list[tuple[int, float]]  # (log time ns, odometry time) of each message, in order
     made_by: CameraPoses  # counters, notes, current_mount
     bad_messages: int  # odometry and transforms that could not be read
+    tf_topics: list[str]  # the bag's TF topics that were read ([]: none, /odom alone)
 
 
 def bag_camera_poses(
@@ -224,7 +225,8 @@ def bag_camera_poses(
     if tf_topics and not HAVE_TF:
         poses.counters.notes.append("tf2_msgs not installed: the bag's TF is not read")
     bad, log = 0, []
-    tf_messages = read_messages(path, tf_topics) if tf_topics and HAVE_TF else []
+    tf_topics = tf_topics if HAVE_TF else []
+    tf_messages = read_messages(path, tf_topics) if tf_topics else []
     for topic, msg, _ in tf_messages:
         for tr in msg.transforms:
             try:
@@ -243,4 +245,4 @@ def bag_camera_poses(
         t = to_sec(msg.header.stamp) or t_ns * 1e-9  # stamp 0: the time it was logged
         log.append((t_ns, t))
         poses.add_odometry(msg.header.frame_id, msg.child_frame_id, t, pose)
-    return BagPoses(dict(poses.resolve_all()), log, poses, bad)
+    return BagPoses(dict(poses.resolve_all()), log, poses, bad, tf_topics)

@@ -56,10 +56,12 @@ def test_recorded_sim_run_replays_to_the_same_sources_with_no_flag(tmp_path, ros
         ConsoleProcess("gamma-loc", up_args) as up,
         ConsoleProcess("gamma-loc", ["record", bag]) as rec,
     ):
-        assert _wait_sources(ros_node, live, 2, 300), up.output()[-4000:]
+        assert _wait_sources(ros_node, live, 3, 300), up.output()[-4000:]
         assert rec.stop() == 0, rec.output()
         assert "on /gamma_loc/config" in rec.output() and "bounds" in rec.output(), rec.output()
         assert up.stop() == 0, up.output()[-4000:]
+    for m in [m for m in live if m.poses]:
+        print("live", np.round(_poses(m), 2).tolist())
     live_sources = _poses([m for m in live if m.poses][-1])
     assert np.linalg.norm(live_sources[0] - TRUTH) < 0.5, live_sources
 
@@ -76,6 +78,7 @@ def test_recorded_sim_run_replays_to_the_same_sources_with_no_flag(tmp_path, ros
     assert np.ravel(summary["bounds"]).tolist() == pytest.approx(BOUNDS)
     assert all(d["z"] == pytest.approx(1.0, abs=1e-6) for d in summary["dwell_list"])
     mapped = np.array([[s[k] for k in "xyz"] for s in summary["sources"]])
+    print(f"live {np.round(live_sources[0], 3)}, map {np.round(mapped[0], 3)}")
     assert np.linalg.norm(mapped[0] - live_sources[0]) < 0.3, (mapped, live_sources)
 
     # up --replay, no flag: the graph maps the bag's inputs in the recorded configuration
@@ -88,5 +91,6 @@ def test_recorded_sim_run_replays_to_the_same_sources_with_no_flag(tmp_path, ros
         assert spin_until(ros_node, lambda: any(m.poses for m in replayed), 120)
         rep.stop()
     again = _poses([m for m in replayed if m.poses][-1])
+    print(f"up --replay {np.round(again[0], 3)} (truth {TRUTH})")
     assert np.all((again >= np.array(BOUNDS[:3]) - 1e-6) & (again <= np.array(BOUNDS[3:]) + 1e-6))
     assert np.linalg.norm(again[0] - live_sources[0]) < 0.3, (again, live_sources)

@@ -20,7 +20,7 @@ import numpy as np
 
 from gamma_loc.cli.errors import CliError, InputError
 
-HELP = "offline passive mapping of a bag with events and odometry"
+HELP = "offline passive mapping of a bag with events, odometry and TF"
 
 
 def _floats(n: int, what: str):
@@ -177,6 +177,9 @@ def _camera_poses(bag: Path, args):
     camera_frame = "" if args.mount_given else args.camera_frame  # the flag beats TF's mount
     found = bag_camera_poses(bag, args.odom_topic, mount, args.map_frame, camera_frame)
     c = found.made_by.counters
+    if not found.tf_topics:  # an /odom-in-map bag (as before TF): no TF lines to explain
+        return found, [f"{bag}: no /tf or /tf_static: camera poses = {args.odom_topic} (taken as "
+                       f"in {args.map_frame}) x camera_mount"]  # fmt: skip
     lines = [f"{bag}: {line}" for line in c.notes]
     lines.append(f"{bag}: camera poses in {args.map_frame}: {c.from_tf} through TF, "
                  f"{c.from_odometry} from {args.odom_topic} alone, {c.dropped} dropped")
