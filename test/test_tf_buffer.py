@@ -110,3 +110,37 @@ def test_tf_heard_after_the_first_odometry_is_used_for_it():
     assert [t for t, _ in out] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
     assert poses.counters.from_odometry == 0
     np.testing.assert_allclose(out[0][1], MAP_ODOM @ base_in_odom(0.0) @ MOUNT, atol=1e-9)
+
+
+@pytest.mark.parametrize("frame", ["odom", "odom_unlinked"])
+def test_resolve_all_offline_gives_what_ready_gives_sample_by_sample(frame):
+    """The offline path (all TF first, one vectorised lookup) against the live one; 'odom' is
+    linked to map by a map -> odom that stops at 2.0 s (later stamps: held 0.5 s, then dropped),
+    'odom_unlinked' never is (the odometry taken as in map x the mount)."""
+    times = np.arange(0.0, 4.0, 0.1)
+
+    def fill(poses: CameraPoses) -> None:
+        poses.add_transform("base_link", "gamma_camera", 0.0, MOUNT, static=True)
+        for t in times[times <= 2.0]:
+            poses.add_transform("map", "odom", t, MAP_ODOM @ make_pose([0.1 * t, 0.0, 0.0]))
+
+    live = CameraPoses(mount=np.eye(4), max_wait_s=0.0, tolerance_s=0.5)
+    fill(live)
+    one_by_one = []
+    for t in times:
+        live.add_odometry(frame, "base_link", t, base_in_odom(t))
+        one_by_one += live.ready()
+    offline = CameraPoses(mount=np.eye(4), max_wait_s=0.0, tolerance_s=0.5, history_s=np.inf)
+    fill(offline)
+    for t in times:
+        offline.add_odometry(frame, "base_link", t, base_in_odom(t))
+    at_once = offline.resolve_all()
+    assert [t for t, _ in at_once] == [t for t, _ in one_by_one]
+    for (_, a), (_, b) in zip(at_once, one_by_one, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    a, b = offline.counters, live.counters
+    assert (a.from_tf, a.from_odometry) == (b.from_tf, b.from_odometry)
+    # 2.6 .. 3.9 s lie beyond the hold: dropped (live, the newest still waits for more TF)
+    assert a.dropped == (14 if frame == "odom" else 0) == len(times) - len(at_once)
+    assert b.dropped == max(0, a.dropped - 1)
+    np.testing.assert_allclose(offline.current_mount, live.current_mount, atol=1e-12)

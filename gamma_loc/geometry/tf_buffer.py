@@ -249,8 +249,9 @@ class CameraPoses:
         return base @ mounts, np.ones(times.size, dtype=bool), mounts, "odometry"
 
     def resolve_all(self) -> list[tuple[float, np.ndarray]]:
-        """Offline, once every input has been given: what :meth:`ready` with ``final`` returns,
-        worked out for all pending samples at once (one vectorised lookup per odometry frame)."""
+        """Offline, once every input has been given: what :meth:`ready` returns, one sample at a
+        time, worked out for all pending samples at once (one vectorised lookup per odometry
+        frame); what cannot be resolved is dropped (no more input will come)."""
         pending, out = list(self._pending), []
         self._pending.clear()
         last = None
@@ -280,14 +281,13 @@ class CameraPoses:
             self._noted.add(line)
             self.counters.notes.append(line)
 
-    def ready(self, final: bool = False) -> list[tuple[float, np.ndarray]]:
-        """Samples resolved since the last call, in time order; ``final``: no more input will
-        come, so what cannot be resolved now is dropped instead of waiting."""
+    def ready(self) -> list[tuple[float, np.ndarray]]:
+        """Samples resolved since the last call, in time order."""
         out: list[tuple[float, np.ndarray]] = []
         while self._pending:
             t, frame, child = self._pending[0]
             pose = self._resolve(t, frame, child)
-            if pose is None and not final and self._newest_input - t <= self.max_wait_s + 1e-9:
+            if pose is None and self._newest_input - t <= self.max_wait_s + 1e-9:
                 break  # a transform it needs may still come
             self._pending.popleft()
             if pose is None:
