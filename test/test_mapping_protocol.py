@@ -204,10 +204,13 @@ def test_occupancy_core_reports_the_list_mode_fit_seeded_by_its_components(event
     )
     _feed(fit, events)
     window = resolve_window("Cs-137", ImagingConfig())
-    for n, (t, _pose, hits) in enumerate(events):
-        # the map's dwells at the stops' times: the fit takes the events inside them
+    for n, (t, pose, hits) in enumerate(events):
+        # the map's dwells at the stops' times and poses: the fit takes the events inside them,
+        # posed by the record (the robot stood still there)
         cones = len(build_cones(hits, window, ImagingConfig())[0])
-        dwell = dataclasses.replace(_dwell(n), start=t, end=t + 30.0, imaged_events=cones)
+        dwell = dataclasses.replace(
+            sharp_dwell(n, SOURCE, pose), start=t, end=t + 30.0, imaged_events=cones
+        )
         fit.add_dwell(dwell)
         plain.add_dwell(dwell)
     # a dwell whose events never came: left out of the fit (its live time would bias it)
@@ -225,4 +228,4 @@ def test_occupancy_core_reports_the_list_mode_fit_seeded_by_its_components(event
     comp = plain.estimates()[0]
     assert np.isnan(comp.activity_uci) and not np.allclose(comp.position, row.position)
     fit.reset()
-    assert fit.estimates() == [] and fit.events.event_count == {"Cs-137": 0}
+    assert fit.estimates() == [] and fit.events.held_events == 0

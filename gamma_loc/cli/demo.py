@@ -201,7 +201,27 @@ def warm_caches(setup: DemoSetup) -> float:
     rmap = RadiationMap(setup.scenario.bounds)
     rmap.update(to_dwell_image(result, 0, 0.0, 1.0, pose))
     rmap.sources()
+    _warm_fit(setup, str(isotopes[0]))
     return time.perf_counter() - t0
+
+
+def _warm_fit(setup: DemoSetup, isotope: str) -> None:
+    """The list-mode fit's kernels (the mapper's ``estimator: fit``): compiled cold, its first
+    fit took 65 s in the graph, a minute of simulated time with no map."""
+    from gamma_loc.geometry import make_pose
+    from gamma_loc.imaging.pipeline import image_dwell
+    from gamma_loc.mapping.estimate import DwellCones, SourceFitter
+    from gamma_loc.sim.camera import CameraSimulator
+
+    cam = CameraSimulator(setup.scenario.world(), seed_or_rng=2)
+    store = None
+    for dx in np.eye(3):
+        pose = make_pose(setup.truths[0] + dx)
+        result = image_dwell(cam.simulate(pose, 2.0)[0], isotope)
+        store = store or DwellCones(result.window.label)
+        store.add(result.cone_set, pose, 2.0)
+    if store is not None and store.n:
+        SourceFitter(setup.scenario.bounds).fit(store.data(), setup.truths[:1], store.label)
 
 
 def _imager_value(setup: DemoSetup, name: str) -> float:

@@ -1,7 +1,10 @@
-"""A mapper core at work: its snapshot file and one thread that runs its updates (no ROS).
+"""A mapper core at work: its snapshot file, its input queue and one thread that runs its updates.
 
 :class:`MapperRunner` is what the ``radiation_mapper`` node drives (and what a test drives without
-ROS): inputs go straight to the core; :meth:`MapperRunner.wake` asks for an update, and requests
+ROS, no ROS here): dwells go straight to the core (an append); events and poses go through
+:attr:`MapperRunner.intake` (:class:`gamma_loc.mapping.intake.InputQueue`: cones are built on its
+thread, never on the caller's), and an update first waits for what has come in.
+:meth:`MapperRunner.wake` asks for an update, and requests
 made while one runs lead to one more run after it, not one each, so nothing queues without bound.
 After an update that changed the map the runner writes the snapshot and calls ``publish``.
 :meth:`MapperRunner.close` lets the running update finish, ends the thread and writes what no
@@ -16,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
+from gamma_loc.mapping.intake import DRAIN_WAIT_S, InputQueue
 from gamma_loc.mapping.protocol import MapperCore, SnapshotError, SnapshotMismatchError
 
 
@@ -47,8 +51,13 @@ class MapperRunner:
         self.skipped_periods = 0  # periodic triggers that found an update still running
         self._busy_since = 0.0
         self._thread = threading.Thread(target=self._run, name="mapper-update", daemon=True)
+        self.intake = InputQueue(
+            lambda hits: core.add_events(hits), lambda t, pose: core.add_pose(t, pose), log.error
+        )
+        self.drain_wait_s = DRAIN_WAIT_S
 
     def start(self) -> None:
+        self.intake.start()
         self._thread.start()
 
     def alive(self) -> bool:
@@ -78,6 +87,7 @@ class MapperRunner:
 
     def reset(self) -> str | None:
         """Forget everything and save the empty map; the error, if the save failed."""
+        self.intake.clear()
         self.core.reset()
         try:
             self.save()
@@ -131,6 +141,11 @@ class MapperRunner:
                     self.skipped_periods = 0
 
     def update_once(self) -> None:
+        if not self.intake.wait_drained(self.drain_wait_s):
+            self.log.warning(
+                f"inputs still queued after {self.drain_wait_s:g} s ({self.intake.backlog} "
+                "waiting): this update goes on without them"
+            )
         try:
             report = self.core.update()
         except Exception as err:  # a bad update must not end the mapper
@@ -159,6 +174,7 @@ class MapperRunner:
     def close(self, timeout: float = 60.0) -> str:
         """End the worker after its update in progress, save what is not saved yet, close the
         core; returns what happened, in one line."""
+        self.intake.close(min(timeout, 10.0))
         self._stopping = True
         self._wake.set()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
@@ -171,4 +187,7 @@ class MapperRunner:
             except OSError as err:
                 saved = f"{self.snapshot} not written: {err}"
         self.core.close()
-        return f"worker {'stopped' if stopped else 'still running'}, final snapshot {saved}"
+        return (
+            f"worker {'stopped' if stopped else 'still running'}, final snapshot {saved}, "
+            f"inputs: {self.intake.counts.line()}"
+        )

@@ -8,6 +8,8 @@ latched: the source table ``/radiation_map/estimates``, the voxels, and the tabl
 (PoseArray ``/radiation_map/sources``, ``/radiation_map/markers``), all stamped with the time of
 the newest data they include (the latest dwell's end); the voxels only when changed and at most
 once per ``voxels_min_period`` (docs/ros.md, "Two hosts"). ``~/reset``, ``~/save``.
+Events and poses only enter the runner's queue here (``mapping.intake``: no event is lost while a
+fit runs); messages missing from the publisher's sequence are logged (``msg_adapters.sequence``).
 """
 
 from __future__ import annotations
@@ -42,11 +44,13 @@ from msg_adapters.dwell import DwellAssembler
 from msg_adapters.estimates import estimates_message, markers_message, poses_message
 from msg_adapters.events import pointcloud2_to_hits
 from msg_adapters.map_policy import ThrottledVoxelPublisher, VoxelThrottle
+from msg_adapters.sequence import SequenceGaps
 from msg_adapters.stamps import from_sec
 from msg_adapters.tf import CameraPoseInput
 
 NODE_NAME = "radiation_mapper"
 DEFAULT_SNAPSHOT = "~/.ros/gamma_loc/radiation_map.npz"
+EVENTS_DEPTH = 1000  # event batches held for the executor: 10 s of the driver's at 10x sim time
 
 
 def _ro(name: str, default, description: str, allowed=None, **kw) -> ParamSpec:
@@ -130,7 +134,7 @@ TOPICS = [
     TopicSpec("~/reset", "std_srvs/srv/Trigger", "srv", "forget every dwell"),
     TopicSpec("~/save", "std_srvs/srv/Trigger", "srv", "write the snapshot now"),
     TopicSpec("/gamma_camera/events", "sensor_msgs/msg/PointCloud2", "sub",
-              "mlem3d, or estimator fit: list-mode events", "reliable, depth 100"),
+              "mlem3d, or estimator fit: list-mode events", f"reliable, depth {EVENTS_DEPTH}"),
     TopicSpec("/odom", "nav_msgs/msg/Odometry", "sub", "mlem3d, estimator fit: robot pose in map",
               "best effort, depth 50"),
 ]  # fmt: skip
@@ -148,6 +152,7 @@ class RadiationMapper(Node):
         if self.p["restore"]:
             self.runner.restore()
         self.bad_messages = 0
+        self.event_gaps = SequenceGaps()
         self._publish_lock = threading.Lock()
         latched = latched_qos(1)
         throttle = VoxelThrottle(self.p["voxels_min_period"], self.p["voxels_change_only"])
@@ -168,9 +173,8 @@ class RadiationMapper(Node):
         self._republish_timer = None
         self.publish()
         self.runner.start()
-        self.get_logger().info(
-            f"ready: {self.core.describe()}, snapshot {self.runner.snapshot or 'off'}"
-        )
+        snapshot = self.runner.snapshot or "off"
+        self.get_logger().info(f"ready: {self.core.describe()}, snapshot {snapshot}")
 
     def _subscribe_inputs(self) -> None:
         if self.core.inputs == "dwells":
@@ -182,10 +186,12 @@ class RadiationMapper(Node):
             )
         if self.core.inputs == "events" or getattr(self.core, "takes_events", False):
             events, odom = self.p["mlem3d_events_topic"], self.p["mlem3d_odom_topic"]
-            self.create_subscription(PointCloud2, events, self._on_events, reliable_qos(100))
+            self.create_subscription(
+                PointCloud2, events, self._on_events, reliable_qos(EVENTS_DEPTH)
+            )
             mount = pose_from_xyz_rpy(list(self.p["mlem3d_camera_mount"]))
-            frame = self.p["map_frame"]
-            self.poses = CameraPoseInput(self, odom, self.core.add_pose, mount, frame)
+            put_pose, frame = self.runner.intake.put_pose, self.p["map_frame"]
+            self.poses = CameraPoseInput(self, odom, put_pose, mount, frame)
         if self.core.update_period_s:
             self.create_timer(self.core.update_period_s, self.runner.tick)
 
@@ -196,26 +202,27 @@ class RadiationMapper(Node):
     def _on_record(self, msg) -> None:
         self._add_dwells(self.assembler.add_record(msg))
 
-    def _add_dwells(self, dwells) -> None:
+    def _add_dwells(self, dwells) -> None:  # an append each: an update never holds it up
         for dwell in dwells:
             self.core.add_dwell(dwell)
         if dwells:
             self.runner.wake()
 
-    def _on_events(self, msg) -> None:
+    def _on_events(self, msg, info=None) -> None:
+        if self.event_gaps.add(info):
+            lost = f"{self.event_gaps.lost} events message(s) lost on the way in so far"
+            self.get_logger().warning(lost, throttle_duration_sec=5.0)
         try:
             hits = pointcloud2_to_hits(msg)
         except (ValueError, TypeError) as err:
             self._bad_message("events", err)
             return
-        self.core.add_events(hits)
+        self.runner.intake.put_events(hits)  # a full queue counts it (logged at close)
 
     def _bad_message(self, what: str, err: Exception) -> None:
         self.bad_messages += 1
-        self.get_logger().warning(
-            f"malformed {what} message ignored ({self.bad_messages} so far): {err}",
-            throttle_duration_sec=10.0,
-        )
+        line = f"malformed {what} message ignored ({self.bad_messages} so far): {err}"
+        self.get_logger().warning(line, throttle_duration_sec=10.0)
 
     # ---- output ------------------------------------------------------------------------------
     def selection(self) -> SourceSelection:
@@ -250,10 +257,10 @@ class RadiationMapper(Node):
         return SetParametersResult(successful=True)
 
     def _republish_once(self) -> None:
-        if self._republish_timer is not None:
-            self._republish_timer.cancel()
-            self.destroy_timer(self._republish_timer)
-            self._republish_timer = None
+        timer, self._republish_timer = self._republish_timer, None
+        if timer is not None:
+            timer.cancel()
+            self.destroy_timer(timer)
         self.publish()
 
     # ---- services ----------------------------------------------------------------------------
@@ -281,7 +288,8 @@ class RadiationMapper(Node):
     def close(self) -> None:
         """Shutdown (run_node calls it on Ctrl-C, SIGINT, SIGTERM): the worker ends after its
         update in progress, and what no snapshot holds yet is written."""
-        self.get_logger().info(f"closed: {self.runner.close()}")
+        lost = f"events messages lost on the way in: {self.event_gaps.lost}"
+        self.get_logger().info(f"closed: {self.runner.close()}, {lost}")
 
 
 def main(args: list[str] | None = None) -> int:

@@ -25,9 +25,11 @@ MLEM3D_PARAMS = {  # a small, quick mlem3d configuration (radiation_mapper param
 }
 
 
-def sharp_dwell(n: int, source: np.ndarray) -> DwellImage:
-    """A sharp sky image of ``source`` seen from the n-th pose on a straight path."""
-    pose = make_pose([0.8 + 1.5 * n, 0.8, 0.4], rpy_to_matrix(0.0, 0.0, 0.3 * n))
+def sharp_dwell(n: int, source: np.ndarray, pose: np.ndarray | None = None) -> DwellImage:
+    """A sharp sky image of ``source`` seen from the n-th pose on a straight path (or
+    ``pose``)."""
+    if pose is None:
+        pose = make_pose([0.8 + 1.5 * n, 0.8, 0.4], rpy_to_matrix(0.0, 0.0, 0.3 * n))
     d = pose[:3, :3].T @ (source - pose[:3, 3])
     d /= np.linalg.norm(d)
     img = 100.0 * np.exp((SKY.directions @ d - 1.0) / 0.004) + 0.5

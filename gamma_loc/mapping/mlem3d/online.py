@@ -241,37 +241,6 @@ class OnlineMapper3D:
             cones, trajectory = self._window_cones(label), self.trajectory()
         return self._list_mode(label, cones, trajectory)
 
-    def data_within(
-        self,
-        label: str,
-        windows: list[tuple[float, float]],
-        expected: list[int] | None = None,
-        min_fraction: float = 0.8,
-    ) -> tuple[ListModeData | None, int]:
-        """The events of ``label`` recorded inside the time ``windows`` (s) and the trajectory
-        over them only: the stop-and-dwell part of a mission. With ``expected`` (the imager's
-        cone count of each window) a window whose events are not (yet) here, fewer than
-        ``min_fraction`` of them (still queued, or lost on the way), is left out, events and
-        trajectory both: a window's live time without its events would bias the fit. Returns
-        (data or None, windows used)."""
-        with self._lock:
-            cones = self._window_cones(label)
-            if not len(cones) or not windows:
-                return None, 0
-            inside = np.zeros(len(cones), dtype=bool)
-            used = []
-            for k, (lo, hi) in enumerate(windows):
-                here = (cones.time >= lo) & (cones.time <= hi)
-                if expected is not None and here.sum() < min_fraction * expected[k]:
-                    continue
-                inside |= here
-                used.append((float(lo), float(hi)))
-            if not inside.any():
-                return None, 0
-            step = self.settings.trajectory_step_s
-            trajectory = Trajectory.from_buffer(self.poses, used, step)
-        return self._list_mode(label, cones.subset(inside), trajectory), len(used)
-
     @property
     def event_count(self) -> dict[str, int]:
         with self._lock:

@@ -6,15 +6,17 @@ a dwell (bounded), :meth:`OccupancyMapper.update` applies the queued ones to the
 the sources are read off the maps per :class:`SourceSelection`. Snapshots are
 :mod:`gamma_loc.mapping.occupancy.persistence` files.
 
-The estimate (``estimator = "fit"``, the default; :mod:`gamma_loc.mapping.estimate`): the core
-also takes the camera's list-mode events and poses (posed and turned into cones as the mlem3d
-core does, :class:`gamma_loc.mapping.mlem3d.online.OnlineMapper3D` serving as the event store),
-and after the dwells of an update it fits the sources to the events, seeded by the map's
+The estimate (``estimator = "fit"``; :mod:`gamma_loc.mapping.estimate`): the core also takes
+the camera's list-mode events (and poses, for ``fit_events = "all"``: there
+:class:`gamma_loc.mapping.mlem3d.online.OnlineMapper3D` poses them and serves as the store), and
+after the dwells of an update it fits the sources to the events, seeded by the map's
 components; the table is the fit's rows (an isotope with no fitted source yet: its
 components). The fit takes the events inside the mapped dwells (``fit_events = "dwells"``, the
-default: the data the map itself rests on, the trajectory over the dwells only; ``"all"`` adds
-the events recorded while driving, posed from odometry). The events are not in the snapshot:
-after a restart the fit goes on from the events that come in, seeded by the restored map.
+default: the data the map itself rests on, each dwell's events posed by its record's camera pose,
+one trajectory sample per dwell, :mod:`gamma_loc.mapping.dwell_events`; a dwell whose events
+have not all come in is left out, said once, and taken as soon as they have). ``"all"`` adds the
+events recorded while driving, posed from odometry. The events are not in the snapshot: after a
+restart the fit goes on with the dwells recorded since, seeded by the restored map.
 ``estimator = "map"``: the paper's components only (events are refused).
 """
 
@@ -35,6 +37,7 @@ import numpy as np
 from gamma_loc.atomic_write import temporaries_of
 from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
+from gamma_loc.mapping.dwell_events import DwellEvents, DwellSpan
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
 from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
@@ -101,7 +104,9 @@ class OccupancySettings:
             camera_mount=tuple(float(v) for v in p.get("mlem3d_camera_mount", (0.0,) * 6)),
         )
 
-    def event_store(self) -> OnlineMapper3D:
+    def event_store(self) -> OnlineMapper3D | DwellEvents:
+        if self.fit_events == "dwells":
+            return DwellEvents(self.fit_isotopes)
         b = np.asarray(self.bounds, dtype=np.float64).reshape(2, 3)
         return OnlineMapper3D(
             OnlineSettings(
@@ -129,18 +134,23 @@ class OccupancyMapper:
         self.rmap = self.settings.new_map()
         self._queue: deque[DwellImage] = deque(maxlen=MAX_QUEUED_DWELLS)
         self._dropped = 0
+        # Two locks: the queue's is held for an append or a pop only, so that a dwell coming in
+        # never waits for an update; the map's is never held during a fit (seconds).
+        self._queue_lock = threading.Lock()
         self._lock = threading.RLock()
+        self._generation = 0  # reset() bumps it: a fit begun before a reset is discarded
+        self.left_out: dict[tuple, tuple[int, int]] = {}  # (isotope, dwell key) -> cones in/due
         self._unsaved = False
         fits = self.settings.estimator.fits
         self.takes_events = fits  # the node subscribes to events and odometry too
         self.events = self.settings.event_store() if fits else None
         self.fitter = SourceFitter(self.rmap.bounds, self.settings.estimator)
-        self._imaged: dict[tuple, int] = {}  # (isotope, dwell key) -> the imager's cones
+        self._spans: dict[tuple, DwellSpan] = {}  # (isotope, dwell key) -> its record's span
 
     # --- inputs ---
 
     def add_dwell(self, dwell: DwellImage) -> None:
-        with self._lock:
+        with self._queue_lock:
             if len(self._queue) == self._queue.maxlen:
                 self._dropped += 1
             self._queue.append(dwell)
@@ -166,34 +176,50 @@ class OccupancyMapper:
     # --- work ---
 
     def update(self) -> UpdateReport:
-        """Apply every queued dwell (one Algorithm 1 update per dwell and isotope)."""
+        """Apply every queued dwell (one Algorithm 1 update per dwell and isotope), then fit.
+        The fit runs outside the map's lock: the outputs stay readable meanwhile."""
         report = UpdateReport()
+        with self._queue_lock:
+            dwells, dropped = list(self._queue), self._dropped
+            self._queue.clear()
+            self._dropped = 0
+        if dropped:
+            report.errors.append(f"{dropped} dwell(s) dropped: the queue was full")
         with self._lock:
-            if self._dropped:
-                report.errors.append(f"{self._dropped} dwell(s) dropped: the queue was full")
-                self._dropped = 0
-            while self._queue:
-                self._apply(self._queue.popleft(), report)
+            generation = self._generation
+            for dwell in dwells:
+                self._apply(dwell, report)
             self._unsaved |= report.changed
-            if report.changed and self.events is not None:
-                self._fit(report)
+            jobs = self._fit_jobs(report) if report.changed and self.events is not None else []
+        counts = ", ".join(f"{k} {v}" for k, v in self.events.counters.items()) if jobs else ""
+        for label, data, seeds, used in jobs:
+            t0 = time.perf_counter()
+            res = self.fitter.fit(data, seeds, label)
+            report.notes.append(
+                f"fit {label}: {data.n} cones ({used}), {res.k} source(s), "
+                f"{(time.perf_counter() - t0):.2f} s; events so far: {counts}"
+            )
+        with self._lock:
+            if generation != self._generation:  # reset while fitting: the fit is stale
+                self.fitter.reset()
             report.summary = self.summary()
         return report
 
-    def _fit(self, report: UpdateReport) -> None:
-        """The list-mode fit of every window with events, seeded by its map's components."""
+    def _fit_jobs(self, report: UpdateReport) -> list[tuple[str, ListModeData, np.ndarray, str]]:
+        """(window, data, seeds, what was used) of every window with events to fit, seeded by
+        its map's components; a dwell whose events are not all here is left out and said."""
         assert self.events is not None
         s = self.settings.sources
-        for label, everything in self.events.snapshot_data().items():
-            t0 = time.perf_counter()
+        jobs = []
+        if isinstance(self.events, DwellEvents):
+            windows = {label: None for label in self.events.labels}
+        else:
+            windows = self.events.snapshot_data()
+        for label, everything in windows.items():
             data: ListModeData | None = everything
             used = "all events"
-            if self.settings.fit_events == "dwells":
-                keys = self.rmap[label].dwell_keys if label in self.rmap else []
-                windows = [(k[1], k[2]) for k in keys]
-                expected = [self._imaged.get((label, k), 0) for k in keys]
-                data, n_used = self.events.data_within(label, windows, expected)
-                used = f"{n_used} of {len(keys)} dwells"
+            if isinstance(self.events, DwellEvents):
+                data, used = self._dwell_data(label, report)
             if data is None or data.live_s <= 0:
                 continue
             comps = [
@@ -204,11 +230,27 @@ class OccupancyMapper:
             seeds = np.array([c.position for c in comps]).reshape(-1, 3)
             if not len(seeds) and label not in self.fitter.results:
                 continue
-            res = self.fitter.fit(data, seeds, label)
-            report.notes.append(
-                f"fit {label}: {data.n} cones ({used}), {res.k} source(s), "
-                f"{(time.perf_counter() - t0):.2f} s"
-            )
+            jobs.append((label, data, seeds, used))
+        return jobs
+
+    def _dwell_data(self, label: str, report: UpdateReport) -> tuple[ListModeData | None, str]:
+        """The events inside the mapped dwells of ``label``; the dwells left out (their events
+        incomplete) are kept in :attr:`left_out` and each newly short one is an error line."""
+        assert isinstance(self.events, DwellEvents)
+        keys = self.rmap[label].dwell_keys if label in self.rmap else []
+        # a dwell restored from a snapshot has no record here (and its events are gone)
+        spans = [self._spans[(label, k)] for k in keys if (label, k) in self._spans]
+        missing: list[tuple[int, int, int]] = []
+        data, n_used = self.events.data(label, spans, missing=missing)
+        short = {(label, spans[k].key): (here, due) for k, here, due in missing}
+        for (iso, key), (here, due) in short.items():
+            if (iso, key) not in self.left_out:
+                report.errors.append(
+                    f"fit {iso}: dwell {key[1]:.1f}-{key[2]:.1f} s left out, {here} of its "
+                    f"{due} imaged events arrived"
+                )
+        self.left_out = {k: v for k, v in self.left_out.items() if k[0] != label} | short
+        return data, f"{n_used} of {len(keys)} dwells"
 
     def _apply(self, dwell: DwellImage, report: UpdateReport) -> None:
         t0 = time.perf_counter()
@@ -221,7 +263,10 @@ class OccupancyMapper:
             report.notes.append(f"dwell {rep.dwell_id} {rep.isotope} already in the map; ignored")
             return
         report.changed = True
-        self._imaged[(dwell.isotope, dwell_key(dwell))] = dwell.imaged_events
+        key = dwell_key(dwell)
+        self._spans[(dwell.isotope, key)] = DwellSpan(
+            key, float(dwell.start), float(dwell.end), dwell.camera_pose, dwell.imaged_events
+        )
         report.notes.append(
             f"dwell {rep.dwell_id} {rep.isotope} applied: counts {rep.counts}, "
             f"{rep.duration:.1f} s, alpha_c {rep.alpha_c:.3f}, alpha_t {rep.alpha_t:.3f}, "
@@ -294,9 +339,12 @@ class OccupancyMapper:
     def reset(self) -> None:
         with self._lock:
             self.rmap = self.settings.new_map()
-            self._queue.clear()
+            with self._queue_lock:
+                self._queue.clear()
+            self._generation += 1
+            self.left_out.clear()
             self.fitter.reset()
-            self._imaged.clear()
+            self._spans.clear()
             if self.events is not None:
                 self.events.reset()
             self._unsaved = True
