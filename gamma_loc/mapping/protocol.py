@@ -60,6 +60,7 @@ class UpdateReport:
     changed: bool = False  # the map changed: save and publish it
     notes: list[str] = field(default_factory=list)  # one line per step (info)
     errors: list[str] = field(default_factory=list)  # inputs that could not be used
+    warnings: list[str] = field(default_factory=list)  # inputs used in part (e.g. late events)
     summary: str = ""  # the map after the update, e.g. "3 dwells"
 
 

@@ -153,6 +153,8 @@ class MapperRunner:
             return
         for line in report.notes:
             self.log.info(line)
+        for line in report.warnings:
+            self.log.warning(line)
         for line in report.errors:
             self.log.error(line)
         if not report.changed:

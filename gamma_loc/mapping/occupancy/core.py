@@ -235,7 +235,7 @@ class OccupancyMapper:
 
     def _dwell_data(self, label: str, report: UpdateReport) -> tuple[ListModeData | None, str]:
         """The events inside the mapped dwells of ``label``; the dwells left out (their events
-        incomplete) are kept in :attr:`left_out` and each newly short one is an error line."""
+        incomplete) are kept in :attr:`left_out` and each newly short one is a warning."""
         assert isinstance(self.events, DwellEvents)
         keys = self.rmap[label].dwell_keys if label in self.rmap else []
         # a dwell restored from a snapshot has no record here (and its events are gone)
@@ -245,7 +245,7 @@ class OccupancyMapper:
         short = {(label, spans[k].key): (here, due) for k, here, due in missing}
         for (iso, key), (here, due) in short.items():
             if (iso, key) not in self.left_out:
-                report.errors.append(
+                report.warnings.append(
                     f"fit {iso}: dwell {key[1]:.1f}-{key[2]:.1f} s left out, {here} of its "
                     f"{due} imaged events arrived"
                 )
