@@ -145,13 +145,21 @@ def test_node_help_prints_usage_and_does_not_start():
     assert "[INFO]" not in res.stdout + res.stderr  # no node came up
 
 
-def test_supervisor_summarises_the_tracebacks_of_its_own_stop():
+def test_supervisor_summarises_the_tracebacks_of_its_own_stop(tmp_path):
     """A sibling still importing when the stop's SIGINT arrives prints no traceback."""
+    marker = tmp_path / "slow_is_importing"
     starting = (
-        "import sys, time; print('importing', flush=True); "
+        "import pathlib, sys, time; print('importing', flush=True); "
+        f"pathlib.Path({str(marker)!r}).touch(); "
         "[time.sleep(0.05) for _ in range(2000)]"
     )
-    failing = "import sys, time; time.sleep(1.0); print('error: bad', flush=True); sys.exit(2)"
+    # fails once the sibling is importing (not after a fixed time: a loaded machine can take
+    # longer than that to start a Python process)
+    failing = (
+        "import os, sys, time\n"
+        f"while not os.path.exists({str(marker)!r}): time.sleep(0.02)\n"
+        "print('error: bad', flush=True); sys.exit(2)"
+    )
     out = io.StringIO()
     sup = Supervisor(
         [
@@ -170,10 +178,10 @@ def test_supervisor_summarises_the_tracebacks_of_its_own_stop():
             ended = sup.poll()
             time.sleep(0.05)
         assert [c.name for c in ended] == ["bad"]
-        assert "[slow] importing" in out.getvalue()
     finally:
-        sup.stop(10.0)
+        sup.stop(10.0)  # joins the log readers: the output below is complete
     text = out.getvalue()
+    assert "[slow] importing" in text, text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
     assert "[slow] stopped while starting (interrupted)" in text, text
 
