@@ -168,7 +168,16 @@ def test_supervisor_summarises_the_tracebacks_of_its_own_stop(tmp_path):
         ],
         out=out,
     )
-    sup.start()
+    # Started as a shell's background job (`make test &`, nohup) we would hold an ignored
+    # SIGINT, and children inherit it: the supervisor must give them the default back (a
+    # fresh-clone run failed so: the sibling ignored the SIGINT and was SIGTERMed, silently).
+    import signal
+
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        sup.start()
+    finally:
+        signal.signal(signal.SIGINT, before)
     try:
         ended = []
         import time

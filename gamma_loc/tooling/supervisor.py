@@ -26,15 +26,24 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _load_prctl() -> Callable[[], None] | None:
-    """A preexec function asking the kernel to SIGTERM the child when we die (Linux only)."""
+    """A preexec function asking the kernel to SIGTERM the child when we die (Linux only), and
+    giving the child the default SIGINT: we stop children with SIGINT, and a child started from
+    a shell's background job (``cmd &``) inherits an ignored SIGINT, which Python keeps."""
     if not sys.platform.startswith("linux"):
         return None
     try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
+        libc = ctypes.CDLL(None, use_errno=True)
+        prctl, set_handler = libc.prctl, libc.signal
     except (OSError, AttributeError):
         return None
-    # Resolved before forking: the child only makes one C call between fork and exec.
-    return lambda: prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    set_handler.argtypes, set_handler.restype = [ctypes.c_int, ctypes.c_void_p], ctypes.c_void_p
+
+    # Resolved before forking: the child only makes two C calls between fork and exec.
+    def preexec() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        set_handler(signal.SIGINT, signal.SIG_DFL.value)
+
+    return preexec
 
 
 _PREEXEC = _load_prctl()
