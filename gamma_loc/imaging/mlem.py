@@ -244,18 +244,10 @@ def _kernel(th, inv2s2, e0, dot, use_kn):
 
 
 @njit(cache=True)
-def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
-    """Monomial coefficients (in x = (dot - mid) / half) of a degree-(mono.size - 1) Chebyshev
-    interpolant of the kernel on [dmin, dmax]; returns (max error found, largest value)."""
-    degree = mono.size - 1
-    n = degree + 1
-    mid = 0.5 * (dmax + dmin)
-    half = 0.5 * (dmax - dmin)
-    f = np.empty(n)
-    tmax = 0.0
-    for m in range(n):
-        f[m] = _kernel(th, inv2s2, e0, mid + half * math.cos(math.pi * (m + 0.5) / n), use_kn)
-        tmax = max(tmax, f[m])
+def _chebyshev_to_monomials(f, mono):
+    """``mono[:]`` = monomial coefficients (in x on [-1, 1]) of the Chebyshev interpolant through
+    ``f``, the values at the n = f.size Chebyshev nodes cos(pi (m + 0.5) / n)."""
+    n = f.size
     c = np.empty(n)
     for k in range(n):
         acc = 0.0
@@ -280,6 +272,22 @@ def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
             mono[j] += c[k] * t_next[j]
         t_prev = t_cur
         t_cur = t_next
+
+
+@njit(cache=True)
+def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
+    """Monomial coefficients (in x = (dot - mid) / half) of a degree-(mono.size - 1) Chebyshev
+    interpolant of the kernel on [dmin, dmax]; returns (max error found, largest value)."""
+    degree = mono.size - 1
+    n = degree + 1
+    mid = 0.5 * (dmax + dmin)
+    half = 0.5 * (dmax - dmin)
+    f = np.empty(n)
+    tmax = 0.0
+    for m in range(n):
+        f[m] = _kernel(th, inv2s2, e0, mid + half * math.cos(math.pi * (m + 0.5) / n), use_kn)
+        tmax = max(tmax, f[m])
+    _chebyshev_to_monomials(f, mono)
     # check between the nodes, the peak included
     err = 0.0
     for q in range(4 * n + 1):
@@ -430,29 +438,7 @@ def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
     for m in range(n):
         v = mid + half * math.cos(math.pi * (m + 0.5) / n)
         f[m] = _kernel(th, inv2s2, e0, _dot_of(v, mode), use_kn)
-    c = np.empty(n)
-    for k in range(n):
-        acc = 0.0
-        for m in range(n):
-            acc += f[m] * math.cos(math.pi * k * (m + 0.5) / n)
-        c[k] = 2.0 * acc / n
-    c[0] *= 0.5
-    t_prev = np.zeros(n)
-    t_cur = np.zeros(n)
-    t_prev[0] = 1.0
-    t_cur[1] = 1.0
-    mono[:] = 0.0
-    mono[0] = c[0]
-    for j in range(n):
-        mono[j] += c[1] * t_cur[j]
-    for k in range(2, n):
-        t_next = -t_prev
-        for j in range(1, n):
-            t_next[j] += 2.0 * t_cur[j - 1]
-        for j in range(n):
-            mono[j] += c[k] * t_next[j]
-        t_prev = t_cur
-        t_cur = t_next
+    _chebyshev_to_monomials(f, mono)
     err = 0.0
     tmax = 0.0
     for q in range(8 * n + 1):
