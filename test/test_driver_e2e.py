@@ -219,6 +219,9 @@ def test_tcp_server_killed_and_restarted(ros_node, scenario, tmp_path):
 
 def test_file_replay_and_bad_parameters(ros_node, tmp_path):
     hits = make_hits(np.random.default_rng(5), 3000, t0=20.0)
+    # 30 s of recording, not 3: in a fresh-clone run the whole replay was over before discovery
+    # had matched this subscription (0 hits received)
+    hits["t"] = 20.0 + 10.0 * (hits["t"] - 20.0)
     path = tmp_path / "run.plm.gz"
     write_recording(path, hits)
     hits, _ = load_hits(path)  # what the wire carries: 1 um, 1 eV, 10 ns
