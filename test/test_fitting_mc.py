@@ -135,3 +135,79 @@ def test_a_known_scene_removes_the_attenuation_bias():
     assert scene.sources[0].activity_uci == pytest.approx(150.0, rel=0.25)
     # the plain model explains the hidden dwells with far less activity
     assert plain.sources[0].activity_uci < 0.8 * scene.sources[0].activity_uci
+
+
+def test_dwell_factors_do_not_read_a_blocked_dwell_as_distance():
+    """The same lead brick, fit without knowing it: with per-dwell transmission factors the
+    blocked dwells' missing counts are not read as distance (the position rests on the cones),
+    the plain model's estimate is pulled off; the factors of the blocked dwells come out near
+    0, those of the open dwells near 1."""
+    from gamma_loc.estimation.dwell_factors import event_groups, profile_factors
+    from gamma_loc.estimation.update import UpdateConfig, fit_update
+    from gamma_loc.sim.world import Box
+
+    src = np.array([2.5, 3.3, 1.0])
+    brick = Box([1.2, 2.6, 0.5], [2.3, 2.7, 1.6], "lead")
+    world = World(
+        sources=[PointSource("Cs-137", 150 * UCI_TO_BQ, src)],
+        obstacles=[brick],
+        background_cps=5.0,
+    )
+    parts, poses, durations = _dwells(world, 12, n=5)
+    data = data_from_dwells(parts, poses, durations, "Cs-137")
+    seed = np.array([[2.0, 3.0, 1.0]])
+    one = FitConfig(max_sources=1)
+    plain = fit_update(data, BOUNDS, seed, config=UpdateConfig(fit=one), isotope="Cs-137")
+    free = fit_update(
+        data, BOUNDS, seed, config=UpdateConfig(fit=one, dwell_factors=True), isotope="Cs-137"
+    )
+    assert free.k == 1
+    err_free = np.linalg.norm(free.sources[0].position - src)
+    err_plain = np.linalg.norm(plain.sources[0].position - src) if plain.k else np.inf
+    assert err_free < 0.10
+    assert err_free < 0.5 * err_plain  # seeds 12-14: 0.05-0.06 m against 0.14-0.18 m
+    # the free source's activity is the unblocked one (the plain model's is far lower)
+    assert free.sources[0].activity_uci == pytest.approx(150.0, rel=0.3)
+    # which dwells the brick hides: the line from the camera (z = 0.5) to the source crosses
+    # the brick's footprint
+    cam = np.array([p[:3, 3] for p in poses])
+    hidden = []
+    for c in cam:
+        u = np.linspace(0.0, 1.0, 400)[:, None]
+        line = c + u * (src - c)
+        inside = np.all((line >= brick.min) & (line <= brick.max), axis=1)
+        hidden.append(bool(inside.any()))
+    assert any(hidden) and not all(hidden)
+    f = profile_factors(
+        data,
+        event_groups(data),
+        free.sources[0].position[None],
+        np.array([free.sources[0].activity_uci * UCI_TO_BQ]),
+        free.background_cps,
+    )[:, 0]
+    assert f[np.array(hidden)].max() < 0.2
+    assert f[~np.array(hidden)].min() > 0.6
+
+
+def test_dwell_factors_report_no_unlocalised_source():
+    """With free per-dwell factors a "source" seen by a few dwells can soak up the residuals of
+    a strong one far away (its range unconstrained): on the fit benchmark's data (one source,
+    8 dwells, 10 % background cones) the discovery scan finds such a point ~8 m off, at the
+    bounds; the localisation guard (position sigma <= 0.5 m) refuses it."""
+    from dataclasses import replace
+
+    from gamma_loc.estimation.update import UpdateConfig, fit_update
+    from gamma_loc.eval.bench.fit_update import BOUNDS as CUBE
+    from gamma_loc.eval.bench.fit_update import SOURCE, synthetic_data
+
+    data = synthetic_data(10_000)
+    seeds = SOURCE + np.array([[0.06, 0.05, -0.04]])
+    cfg = UpdateConfig(dwell_factors=True, discover_spacing_m=1.0)
+    guarded = fit_update(data, CUBE, seeds, config=cfg)
+    assert guarded.k == 1
+    assert np.linalg.norm(guarded.sources[0].position - SOURCE) < 0.03
+    loose = fit_update(data, CUBE, seeds, config=replace(cfg, factor_max_sigma_m=0.0))
+    assert loose.k == 2  # the guard is what refuses it
+    far = min(loose.sources, key=lambda s: s.expected_counts)
+    assert np.linalg.norm(far.position - SOURCE) > 3.0
+    assert far.position_sigma_m > 0.5

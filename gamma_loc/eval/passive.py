@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -63,8 +63,15 @@ PAPER_PATHS = {"1-SM": "Straight (6)", "2-SM": "Straight (6)", "3-SM": "Lawnmowe
 TABLE1_EXTRACTION = ExtractionSettings(threshold_of_max=0.5)
 NODE_EXTRACTION = ExtractionSettings()
 # Table I fits once, at the end: with a discovery scan (a weak Cs-137 of 4-LG that the map
-# merges into the strong one is found by it, not by the map's components)
-TABLE1_ESTIMATOR = EstimatorSettings(update=UpdateConfig(discover_spacing_m=1.0))
+# merges into the strong one is found by it, not by the map's components) and, without scene
+# knowledge, per-dwell transmission factors (a dwell blocked by clutter is not read as
+# distance: gamma_loc.estimation.dwell_factors)
+TABLE1_ESTIMATOR = EstimatorSettings(
+    update=UpdateConfig(discover_spacing_m=1.0, dwell_factors=True)
+)
+# with the scene's boxes in the model the factors are not needed (the boxes explain the deficit);
+# the plain model (neither) is scored beside both
+PLAIN_UPDATE = UpdateConfig(discover_spacing_m=1.0)
 
 
 @dataclass(frozen=True)
@@ -111,13 +118,14 @@ def _test_key(name: str) -> int:
     return zlib.crc32(name.encode())
 
 
-def _known_scene_fit(sensor: MappingSensor, test: PassiveTest, iso: str, components):
-    """The same fit with the scenario's obstacles in the model (the known-scene figure)."""
+def _other_fit(sensor: MappingSensor, test: PassiveTest, iso: str, components, scene: bool):
+    """The same fit without the per-dwell factors, with the scenario's obstacles in the model
+    (``scene``: the known-scene figure) or without (the plain model)."""
     store = sensor.listmode[iso]
     if not store.n or not components:
         return []
-    known = replace(TABLE1_ESTIMATOR, obstacles=tuple(test.world.obstacles))
-    fitter = SourceFitter(test.bounds, known)
+    boxes = tuple(test.world.obstacles) if scene else ()
+    fitter = SourceFitter(test.bounds, EstimatorSettings(update=PLAIN_UPDATE, obstacles=boxes))
     seeds = np.array([c.position for c in components]).reshape(-1, 3)
     fitter.fit(store.data(), seeds, iso)
     return fitter.estimates(iso)
@@ -175,15 +183,16 @@ def run_passive_trial(task: PassiveTask) -> dict:
         ours = sensor.sources(iso)  # the fit, no scene knowledge
         node = sensor.sources(iso, NODE_EXTRACTION)
         components = sensor.map_sources(iso)
-        scene = _known_scene_fit(sensor, test, iso, components)
+        scene = _other_fit(sensor, test, iso, components, scene=True)
+        plain = _other_fit(sensor, test, iso, components, scene=False)
         base = filters[iso].estimates(iso)
         extra["ours"] += max(0, len(ours) - len(idx))
         extra["baseline"] += max(0, len(base) - len(idx))
         matches = [
             match_isotope(truth, np.array([e.position for e in found]).reshape(-1, 3))
-            for found in (ours, node, base, components, scene)
+            for found in (ours, node, base, components, scene, plain)
         ]
-        for m_o, m_n, m_b, m_c, m_s in zip(*matches, strict=True):
+        for m_o, m_n, m_b, m_c, m_s, m_p in zip(*matches, strict=True):
             i = idx[m_o.truth_index]
             src = test.sources[i]
             o = None if m_o.estimate_index is None else ours[m_o.estimate_index]
@@ -197,6 +206,7 @@ def run_passive_trial(task: PassiveTask) -> dict:
                 "error_m_node_rule": m_n.error_m,
                 "error_m_map": m_c.error_m,  # the paper's estimate: the map's component
                 "error_m_known_scene": m_s.error_m,  # the fit with the scene's boxes
+                "error_m_plain": m_p.error_m,  # the fit without factors or boxes
                 "estimate": None if o is None else [float(v) for v in o.position],
                 "spread_m": None if o is None else float(o.spread_m),
                 "baseline_estimate": None if b is None else [float(v) for v in b.position],
@@ -241,6 +251,7 @@ def summarize(records: list[dict]) -> dict:
             nmean, _, nmissed = _stats([r["sources"][i]["error_m_node_rule"] for r in runs])
             cmean, _, cmissed = _stats([r["sources"][i].get("error_m_map") for r in runs])
             smean, _, smissed = _stats([r["sources"][i].get("error_m_known_scene") for r in runs])
+            pmean, _, pmissed = _stats([r["sources"][i].get("error_m_plain") for r in runs])
             row = {
                 "isotope": src["isotope"],
                 "activity_uCi": src["activity_uCi"],
@@ -257,6 +268,8 @@ def summarize(records: list[dict]) -> dict:
                 "map_missed": cmissed,
                 "error_m_known_scene": smean,
                 "known_scene_missed": smissed,
+                "error_m_plain": pmean,
+                "plain_missed": pmissed,
             }
             if i < len(paper) and paper[i][0] == src["isotope"]:
                 row["paper"] = {
@@ -270,6 +283,7 @@ def summarize(records: list[dict]) -> dict:
         known = mean_error([r["error_m_known_scene"] for r in rows])
         tests[name] = {
             "known_scene_mean_error_m": known,
+            "plain_mean_error_m": mean_error([r["error_m_plain"] for r in rows]),
             "path": runs[0]["path"],
             "dwells": runs[0]["dwells"],
             "trials": len(runs),
@@ -285,6 +299,7 @@ def summarize(records: list[dict]) -> dict:
         "baseline_mean_error_m": mean_error([r["baseline_error_m"] for r in all_rows]),
         "known_scene_mean_error_m": mean_error([r["error_m_known_scene"] for r in all_rows]),
         "map_mean_error_m": mean_error([r["error_m_map"] for r in all_rows]),
+        "plain_mean_error_m": mean_error([r["error_m_plain"] for r in all_rows]),
         "missed": sum(r["missed"] for r in all_rows),
         "paper": {"mean_error_m": 0.263, "baseline_mean_error_m": 1.120},
     }
@@ -298,8 +313,9 @@ def markdown_table(summary: dict) -> str:
     """Table I layout: ours (mean over trials) beside the paper's three columns."""
     lines = [
         "| Test | Path (dwells) | Source (µCi) | Baseline, ours | Fit, ours | "
-        "Fit, known scene | Map component | Paper baseline / experiment / simulation |",
-        "|---|---|---|---|---|---|---|---|",
+        "Fit, known scene | Fit, plain model | Map component | "
+        "Paper baseline / experiment / simulation |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, t in summary["tests"].items():
         for k, row in enumerate(t["sources"]):
@@ -319,11 +335,13 @@ def markdown_table(summary: dict) -> str:
                 f"{row['isotope']} ({row['activity_uCi']:g}) | "
                 f"{_m(row['baseline_error_m'])} ± {_m(row['baseline_error_m_std'])}{bmiss} | "
                 f"{_m(row['error_m'])} ± {_m(row['error_m_std'])}{miss} | "
-                f"{_m(row.get('error_m_known_scene'))} | {_m(row.get('error_m_map'))} | {paper} |"
+                f"{_m(row.get('error_m_known_scene'))} | {_m(row.get('error_m_plain'))} | "
+                f"{_m(row.get('error_m_map'))} | {paper} |"
             )
     lines.append(
         f"| **mean** | | | {_m(summary['baseline_mean_error_m'])} | "
         f"{_m(summary['mean_error_m'])} | {_m(summary.get('known_scene_mean_error_m'))} | "
+        f"{_m(summary.get('plain_mean_error_m'))} | "
         f"{_m(summary.get('map_mean_error_m'))} | "
         f"{summary['paper']['baseline_mean_error_m']:.3f} / "
         f"{summary['paper']['mean_error_m']:.3f} / - |"
