@@ -28,6 +28,7 @@ from numba import njit, prange
 
 from gamma_loc.imaging.cones import ConeSet
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
+from gamma_loc.imaging.simd import LANES, axpy8, mul8
 from gamma_loc.imaging.sky_grid import SkyGrid
 
 # Below this forward projection an event has no support in the current image (guard for 1/f).
@@ -35,7 +36,7 @@ TINY = 1e-30
 # Every run's values are stored padded with zeros to a multiple of PAD, so that the projection
 # loops run whole vectors and never a scalar remainder (1.6x faster on the real run lengths); the
 # pad reads and writes up to PAD - 1 pixels past a run (into the next row, or the arrays' tail).
-PAD = 8
+PAD = LANES  # also the block of the float32 passes (simd.py)
 
 
 @njit(cache=True, inline="always")
@@ -54,6 +55,9 @@ class SystemMatrix:
     val_ptr: np.ndarray  # (n + 1,) int64
     vals: np.ndarray  # (stored,) uint8 (VALUE_DTYPE), t_ij / scale_i, zero in the pads
     scale: np.ndarray  # (n,) float32, t_ij = vals * scale_i
+    # float32 values: first pixel of each block of PAD stored values (vals[PAD q : PAD q + PAD]
+    # covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD onwards
+    blk_pix: np.ndarray | None = None
 
     @property
     def events(self) -> int:
@@ -532,6 +536,18 @@ _fill_exact = {
 }
 
 
+@njit(cache=True, nogil=True, parallel=True)
+def _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix):
+    """blk_pix[q] = first pixel of the q-th block of PAD stored values (see SystemMatrix)."""
+    for i in prange(seg_ptr.size - 1):
+        q = val_ptr[i] // PAD
+        for s in range(seg_ptr[i], seg_ptr[i + 1]):
+            j0 = seg_pix[s]
+            for k in range(_padded(seg_len[s]) // PAD):
+                blk_pix[q] = j0 + PAD * k
+                q += 1
+
+
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval):
     dummy = np.zeros(1, dtype=np.int32)
     for i in prange(cos_t.size):
@@ -609,8 +625,11 @@ def build_system_matrix(
         if n:
             _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo,
                                   seg_ptr, val_ptr, seg_pix, seg_len, vals)  # fmt: skip
+        blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
+        if n:
+            _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
         ones = np.ones(n, dtype=np.float32)
-        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones)
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
@@ -662,12 +681,14 @@ def _em_pass_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, b
                 p += n
 
 
-def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back,
-                      scratch_len):  # fmt: skip
-    """_em_pass_py for float32 values (the same fused pass: an event's forward projection, then
-    its back projection while its values are still in L1; one back array per chunk of events,
-    summed in _update). The forward products go to a scratch row summed once per event: a sum
-    per run (~36 values) chained each run's horizontal add to the next run's (15 % slower)."""
+def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch_len):
+    """_em_pass_py for float32 values in blocks of PAD (see SystemMatrix.blk_pix): an event's
+    forward projection, then its back projection while its values are still in L1; one back
+    array per chunk of events, summed in _update. One 8-wide multiply / multiply-add per block
+    (simd.py): a loop over an event's blocks has one exit per event, where a loop per run (~36
+    values) paid vector epilogues and a mispredicted exit per run (40 % more CPU). The forward
+    products go to a scratch row summed once per event (a sum chained block to block is
+    latency-bound)."""
     for c in prange(bounds.size - 1):
         b = back[c]
         b[:] = 0.0
@@ -675,33 +696,19 @@ def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bou
         for i in range(bounds[c], bounds[c + 1]):
             if not active[i]:
                 continue
-            p0 = val_ptr[i]
-            p = p0
-            for s in range(seg_ptr[i], seg_ptr[i + 1]):
-                j0 = seg_pix[s]
-                n = _padded(seg_len[s])
-                lv = lam[j0 : j0 + n]
-                vv = vals[p : p + n]
-                pv = prod[p - p0 : p - p0 + n]
-                for k in range(n):
-                    pv[k] = vv[k] * lv[k]
-                p += n
+            q0 = val_ptr[i] // PAD
+            q1 = val_ptr[i + 1] // PAD
+            for q in range(q0, q1):
+                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, blk_pix[q])
             f = np.float32(0.0)
-            for k in range(p - p0):
+            for k in range(PAD * (q1 - q0)):
                 f += prod[k]
             if not (f > TINY):
                 active[i] = False
                 continue
             w = np.float32(1.0) / f
-            p = val_ptr[i]
-            for s in range(seg_ptr[i], seg_ptr[i + 1]):
-                j0 = seg_pix[s]
-                n = _padded(seg_len[s])
-                bv = b[j0 : j0 + n]
-                vv = vals[p : p + n]
-                for k in range(n):
-                    bv[k] += vv[k] * w
-                p += n
+            for q in range(q0, q1):
+                axpy8(b, blk_pix[q], vals, PAD * q, w)
 
 
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
@@ -797,8 +804,9 @@ def mlem(
     if system.vals.dtype == np.float32:
         scratch_len = int(row_nnz.max())
 
-        def em_pass(*args):
-            _em_pass_float[parallel](*args, scratch_len)
+        def em_pass(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
+            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, vals, bounds, back,
+                                     scratch_len)  # fmt: skip
     else:
         em_pass = _em_pass_parallel if parallel else _em_pass_serial
     chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1
