@@ -247,35 +247,37 @@ def _kernel(th, inv2s2, e0, dot, use_kn):
     return t
 
 
+def _chebyshev_to_monomials_matrix(n: int) -> np.ndarray:
+    """(n, n) matrix taking f, the values at the n Chebyshev nodes cos(pi (m + 0.5) / n), to the
+    monomial coefficients (in x on [-1, 1]) of the interpolant through them. Built once here: a
+    per-event conversion cost n^2 cosines (a third of the fit)."""
+    m = np.arange(n)
+    # Chebyshev coefficients c = dct @ f
+    dct = 2.0 / n * np.cos(np.pi * np.outer(m, m + 0.5) / n)
+    dct[0] *= 0.5
+    # monomial coefficients of T_k, columns k: T_{k+1} = 2 x T_k - T_{k-1}
+    t = np.zeros((n, n))
+    t[0, 0] = 1.0
+    if n > 1:
+        t[1, 1] = 1.0
+    for k in range(2, n):
+        t[1:, k] = 2.0 * t[:-1, k - 1]
+        t[:, k] -= t[:, k - 2]
+    return np.ascontiguousarray(t @ dct)
+
+
 @njit(cache=True)
-def _chebyshev_to_monomials(f, mono):
-    """``mono[:]`` = monomial coefficients (in x on [-1, 1]) of the Chebyshev interpolant through
-    ``f``, the values at the n = f.size Chebyshev nodes cos(pi (m + 0.5) / n)."""
+def _to_monomials(f, mono, matrix):
+    """``mono[:]`` = matrix @ f (see _chebyshev_to_monomials_matrix)."""
     n = f.size
-    c = np.empty(n)
-    for k in range(n):
+    for j in range(n):
         acc = 0.0
         for m in range(n):
-            acc += f[m] * math.cos(math.pi * k * (m + 0.5) / n)
-        c[k] = 2.0 * acc / n
-    c[0] *= 0.5
-    # Chebyshev -> monomials: T_{k+1} = 2 x T_k - T_{k-1}
-    t_prev = np.zeros(n)
-    t_cur = np.zeros(n)
-    t_prev[0] = 1.0
-    t_cur[1] = 1.0
-    mono[:] = 0.0
-    mono[0] = c[0]
-    for j in range(n):
-        mono[j] += c[1] * t_cur[j]
-    for k in range(2, n):
-        t_next = -t_prev
-        for j in range(1, n):
-            t_next[j] += 2.0 * t_cur[j - 1]
-        for j in range(n):
-            mono[j] += c[k] * t_next[j]
-        t_prev = t_cur
-        t_cur = t_next
+            acc += matrix[j, m] * f[m]
+        mono[j] = acc
+
+
+_POLY_MONOMIALS = _chebyshev_to_monomials_matrix(POLY_DEGREE + 1)
 
 
 @njit(cache=True)
@@ -291,7 +293,7 @@ def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
     for m in range(n):
         f[m] = _kernel(th, inv2s2, e0, mid + half * math.cos(math.pi * (m + 0.5) / n), use_kn)
         tmax = max(tmax, f[m])
-    _chebyshev_to_monomials(f, mono)
+    _to_monomials(f, mono, _POLY_MONOMIALS)
     # check between the nodes, the peak included
     err = 0.0
     for q in range(4 * n + 1):
@@ -418,6 +420,7 @@ def _event_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
 # sine / cosine, in which the kernel stays smooth) for bands that reach near the axis or its
 # opposite; events whose fit misses EXACT_TOLERANCE are evaluated pixel by pixel.
 EXACT_DEGREE = 16
+_EXACT_MONOMIALS = _chebyshev_to_monomials_matrix(EXACT_DEGREE + 1)
 EXACT_TOLERANCE = 1e-6  # of the event's peak value
 _NEAR_AXIS = 0.05  # 1 - |dot| below which a band is fitted in the half-angle variable
 
@@ -442,7 +445,7 @@ def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
     for m in range(n):
         v = mid + half * math.cos(math.pi * (m + 0.5) / n)
         f[m] = _kernel(th, inv2s2, e0, _dot_of(v, mode), use_kn)
-    _chebyshev_to_monomials(f, mono)
+    _to_monomials(f, mono, _EXACT_MONOMIALS)
     err = 0.0
     tmax = 0.0
     for q in range(8 * n + 1):
@@ -454,6 +457,41 @@ def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
             v = v * x + mono[d]
         err = max(err, abs(v - exact))
     return err, tmax
+
+
+@njit(cache=True, inline="always")
+def _as_tuple(m):
+    """The EXACT_DEGREE + 1 coefficients as a tuple: values in registers, not loads that the
+    vectoriser must check against the stores of the value loop."""
+    return (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11], m[12],
+            m[13], m[14], m[15], m[16])  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _horner(x, c):
+    """Degree-16 polynomial c[0] + c[1] x + ... by Horner, written out: a loop over a tuple's
+    index is not unrolled (a stack copy and a scalar loop), which stopped the vector loop."""
+    v = c[16] * x + c[15]
+    v = (((v * x + c[14]) * x + c[13]) * x + c[12]) * x + c[11]
+    v = (((v * x + c[10]) * x + c[9]) * x + c[8]) * x + c[7]
+    v = (((v * x + c[6]) * x + c[5]) * x + c[4]) * x + c[3]
+    return ((v * x + c[2]) * x + c[1]) * x + c[0]
+
+
+@njit(cache=True, fastmath=True)
+def _poly_run(out, ca, sa, a, b, c, coef):
+    """out[k] = max(0, poly(a ca[k] + b sa[k] + c)): the polynomial in dot, mapped to [-1, 1]."""
+    for k in range(out.size):
+        out[k] = max(0.0, _horner(a * ca[k] + b * sa[k] + c, coef))
+
+
+@njit(cache=True, fastmath=True)
+def _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef):
+    """out[k] = max(0, poly(x)), x the half-angle variable sqrt(sa_c + sb_c dot) mapped."""
+    for k in range(out.size):
+        dot = pa * ca[k] + pb * sa[k] + pc
+        x = (math.sqrt(max(0.0, sa_c + sb_c * dot)) - mid) * inv_half
+        out[k] = max(0.0, _horner(x, coef))
 
 
 @njit(cache=True)
@@ -488,6 +526,7 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
         fitted = tmax > 0 and err <= EXACT_TOLERANCE * tmax
     inv_half = 2.0 / (hi - lo) if hi > lo else 0.0
     mid = 0.5 * (hi + lo)
+    coef = _as_tuple(mono)
     p = val_ptr[i]
     for s in range(seg_ptr[i], seg_ptr[i + 1]):
         j0 = seg_pix[s]
@@ -504,20 +543,9 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
             for k in range(n):
                 out[k] = _kernel(th, inv2s2, e0, pa * ca[k] + pb * sa[k] + pc, use_kn)
         elif mode == 0:
-            for k in range(n):
-                x = (pa * ca[k] + pb * sa[k] + pc - mid) * inv_half
-                v = mono[EXACT_DEGREE]
-                for d in range(EXACT_DEGREE - 1, -1, -1):
-                    v = v * x + mono[d]
-                out[k] = max(0.0, v)
+            _poly_run(out, ca, sa, pa * inv_half, pb * inv_half, (pc - mid) * inv_half, coef)
         else:
-            for k in range(n):
-                dot = pa * ca[k] + pb * sa[k] + pc
-                x = (math.sqrt(max(0.0, sa_c + sb_c * dot)) - mid) * inv_half
-                v = mono[EXACT_DEGREE]
-                for d in range(EXACT_DEGREE - 1, -1, -1):
-                    v = v * x + mono[d]
-                out[k] = max(0.0, v)
+            _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef)
         p += _padded(n)
 
 
