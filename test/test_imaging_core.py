@@ -165,6 +165,43 @@ def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     assert system.nnz == pytest.approx(cols.size, rel=0.01)
 
 
+@pytest.mark.parametrize("value_dtype", [np.float32, np.uint8])
+def test_runs_from_the_count_pass_equal_runs_found_again(monkeypatch, value_dtype):
+    """The fill copies the count pass's runs from scratch rows of RUNS_PER_ROW x rows per event
+    and finds them again for events with more (or for all, past SCRATCH_RUNS_BYTES): the same
+    matrix either way, seam cones included."""
+    grid = SkyGrid.from_resolution(4.0)
+    cones = ConeSet.concatenate([_random_cones(80, 3), _seam_cones()])
+    full = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
+    runs = np.diff(full.seg_ptr)
+    monkeypatch.setattr(mlem_mod, "RUNS_PER_ROW", 1)  # cap = 45 runs per event
+    assert (runs > grid.rows).any() and (runs <= grid.rows).any()
+    partly = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
+    monkeypatch.setattr(mlem_mod, "SCRATCH_RUNS_BYTES", 0)
+    again = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
+    for other in (partly, again):
+        for name in ("seg_ptr", "seg_pix", "seg_len", "val_ptr", "vals", "scale"):
+            assert np.array_equal(getattr(full, name), getattr(other, name)), name
+
+
+def test_float32_blocks_cover_the_runs_at_the_seam():
+    """The float32 passes read values in blocks of PAD (blk_pix): rebuilt from its blocks, every
+    row equals the row rebuilt from its runs, pads zero (seam cones, poles)."""
+    grid = SkyGrid.from_resolution(2.0)
+    cones = ConeSet.concatenate([_random_cones(40, 4), _seam_cones()])
+    cones.axis[:2] = _unit([[0, 0, 1], [-1, 1e-9, 0]])
+    system = mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.float32)
+    pad = mlem_mod.PAD
+    assert system.blk_pix.size * pad == system.vals.size
+    for i in range(len(cones)):
+        row = np.zeros(grid.size + pad)
+        for q in range(system.val_ptr[i] // pad, system.val_ptr[i + 1] // pad):
+            j = system.blk_pix[q]
+            row[j : j + pad] += system.vals[q * pad : (q + 1) * pad]
+        assert np.array_equal(row[: grid.size], system.dense_row(i)), i
+        assert not row[grid.size :].any()
+
+
 def test_float32_mlem_equals_the_numpy_reference_per_pixel():
     """The float32 system matrix reconstructs the float model: every pixel of the image within
     1e-4 relative of the plain-numpy reference on the same cones (measured ~3e-6 on the

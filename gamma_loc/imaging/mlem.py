@@ -138,19 +138,20 @@ TABLE_BINS = 512  # kernel lookup table per event, in cos(angle) space
 
 
 @njit(cache=True)
-def _emit(lo, hi, row, cols, fill, seg_pix, seg_len, s0, ns):
-    """Record unwrapped columns lo..hi of a row as one or two runs; returns the new run count."""
+def _emit(lo, hi, row, cols, cap, seg_pix, seg_len, s0, ns):
+    """Record unwrapped columns lo..hi of a row as one or two runs (written while the event's
+    run count is below ``cap``); returns the new run count."""
     if hi < lo:
         return ns
     lo_w = lo % cols
     n = hi - lo + 1
     first = min(n, cols - lo_w)
-    if fill:
+    if ns < cap:
         seg_pix[s0 + ns] = row * cols + lo_w
         seg_len[s0 + ns] = first
     ns += 1
     if n > first:
-        if fill:
+        if ns < cap:
             seg_pix[s0 + ns] = row * cols
             seg_len[s0 + ns] = n - first
         ns += 1
@@ -168,9 +169,10 @@ def _stored(lo, hi, cols):
 
 
 @njit(cache=True)
-def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, fill,
+def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, cap,
                 seg_pix, seg_len, s0):  # fmt: skip
-    """Count (fill=False) or write the runs of event i; returns (runs, values)."""
+    """Count the runs of event i and write the first ``cap`` of them at ``s0``; returns
+    (runs, stored values)."""
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     rho_a = math.sqrt(ax * ax + ay * ay)
     phi_a = math.atan2(ay, ax)
@@ -212,7 +214,7 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
                         break
                     c1 -= 1
                 nv += _stored(c0, c1, cols)
-                ns = _emit(c0, c1, r, cols, fill, seg_pix, seg_len, s0, ns)
+                ns = _emit(c0, c1, r, cols, cap, seg_pix, seg_len, s0, ns)
                 continue
             # unwrapped columns may be negative: an open run is a flag, not start >= 0 (a
             # sentinel start = -1 lost the columns left of the seam: 0.2 relative in faint pixels)
@@ -229,7 +231,7 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
                     running = True
                 elif not inside and running:
                     nv += _stored(start, cu - 1, cols)
-                    ns = _emit(start, cu - 1, r, cols, fill, seg_pix, seg_len, s0, ns)
+                    ns = _emit(start, cu - 1, r, cols, cap, seg_pix, seg_len, s0, ns)
                     running = False
     return ns, nv
 
@@ -549,11 +551,27 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
         p += _padded(n)
 
 
+@njit(cache=True, inline="always")
+def _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+             seg_pix, seg_len, tmp_pix, tmp_len, cap):  # fmt: skip
+    """Event i's runs into place: copied from the count pass's scratch rows, or found again
+    where the event had more than ``cap`` runs."""
+    s0 = seg_ptr[i]
+    ns = seg_ptr[i + 1] - s0
+    if ns <= cap:
+        seg_pix[s0 : s0 + ns] = tmp_pix[i * cap : i * cap + ns]
+        seg_len[s0 : s0 + ns] = tmp_len[i * cap : i * cap + ns]
+    else:
+        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, ns,
+                    seg_pix, seg_len, s0)  # fmt: skip
+
+
 def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
-                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals):  # fmt: skip
+                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, tmp_pix, tmp_len,
+                   cap):  # fmt: skip
     for i in prange(cos_t.size):
-        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, True,
-                    seg_pix, seg_len, seg_ptr[i])  # fmt: skip
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                       sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
 
@@ -576,20 +594,24 @@ def _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix):
                 q += 1
 
 
-def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval):
-    dummy = np.zeros(1, dtype=np.int32)
+def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
+                  tmp_pix, tmp_len, cap):  # fmt: skip
+    """Runs and stored values per event; the first ``cap`` runs of event i go to scratch rows
+    tmp_*[i cap : (i + 1) cap], so that the fill does not find them again (the run finder
+    was a third of the build, twice)."""
     for i in prange(cos_t.size):
         ns, nv = _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az,
-                             cols, False, dummy, dummy, 0)  # fmt: skip
+                             cols, cap, tmp_pix, tmp_len, i * cap)  # fmt: skip
         nseg[i] = ns
         nval[i] = nv
 
 
 def _fill_all_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
-              cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, qmax, scale):  # fmt: skip
+              cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, qmax, scale, tmp_pix, tmp_len,
+              cap):  # fmt: skip
     for i in prange(cos_t.size):
-        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, True,
-                    seg_pix, seg_len, seg_ptr[i])  # fmt: skip
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _event_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                       sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals, qmax,
                       scale)  # fmt: skip
@@ -604,6 +626,10 @@ _fill_all = {
     False: njit(cache=True, nogil=True)(_fill_all_py),
 }
 PARALLEL_MIN_CONES = 1000
+# scratch for the count pass's runs: RUNS_PER_ROW x rows per event (the benchmark's cones have
+# at most 258 on 90 rows, ~105 on average; an event with more is found again in the fill)
+RUNS_PER_ROW = 3
+SCRATCH_RUNS_BYTES = 256_000_000
 
 
 # Stored precision of t_ij. uint8 (0.4 % steps of the event's peak, Chebyshev values good to
@@ -639,8 +665,15 @@ def build_system_matrix(
     nval = np.zeros(n, dtype=np.int64)
     geo = (sin_el, cos_el, cos_az, sin_az, grid.cols)
     parallel = n >= PARALLEL_MIN_CONES and numba.get_num_threads() > 1
+    # scratch rows for the runs the count pass finds (none past SCRATCH_RUNS_BYTES: then the
+    # fill finds them again)
+    cap = RUNS_PER_ROW * grid.rows
+    if n * cap * 8 > SCRATCH_RUNS_BYTES:
+        cap = 0
+    tmp_pix = np.empty(max(1, n * cap), dtype=np.int32)
+    tmp_len = np.empty(max(1, n * cap), dtype=np.int32)
     if n:
-        _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval)
+        _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval, tmp_pix, tmp_len, cap)
     seg_ptr = np.zeros(n + 1, dtype=np.int64)
     val_ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(nseg, out=seg_ptr[1:])
@@ -652,7 +685,8 @@ def build_system_matrix(
     if value_dtype is np.float32:
         if n:
             _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo,
-                                  seg_ptr, val_ptr, seg_pix, seg_len, vals)  # fmt: skip
+                                  seg_ptr, val_ptr, seg_pix, seg_len, vals, tmp_pix, tmp_len,
+                                  cap)  # fmt: skip
         blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
         if n:
             _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
@@ -661,7 +695,7 @@ def build_system_matrix(
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
-                  val_ptr, seg_pix, seg_len, vals, qmax, scale)  # fmt: skip
+                  val_ptr, seg_pix, seg_len, vals, qmax, scale, tmp_pix, tmp_len, cap)  # fmt: skip
     return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, scale.astype(np.float32))
 
 
