@@ -566,32 +566,32 @@ def _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols
                     seg_pix, seg_len, s0)  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix):
+    """blk_pix of event i: first pixel of each block of PAD stored values (see SystemMatrix)."""
+    q = val_ptr[i] // PAD
+    for s in range(seg_ptr[i], seg_ptr[i + 1]):
+        j0 = seg_pix[s]
+        for k in range(_padded(seg_len[s]) // PAD):
+            blk_pix[q] = j0 + PAD * k
+            q += 1
+
+
 def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
-                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, tmp_pix, tmp_len,
+                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, blk_pix, tmp_pix, tmp_len,
                    cap):  # fmt: skip
     for i in prange(cos_t.size):
         _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
                  seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                       sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
 _fill_exact = {
     True: njit(cache=True, nogil=True, parallel=True)(_fill_exact_py),
     False: njit(cache=True, nogil=True)(_fill_exact_py),
 }
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix):
-    """blk_pix[q] = first pixel of the q-th block of PAD stored values (see SystemMatrix)."""
-    for i in prange(seg_ptr.size - 1):
-        q = val_ptr[i] // PAD
-        for s in range(seg_ptr[i], seg_ptr[i + 1]):
-            j0 = seg_pix[s]
-            for k in range(_padded(seg_len[s]) // PAD):
-                blk_pix[q] = j0 + PAD * k
-                q += 1
 
 
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
@@ -630,6 +630,9 @@ PARALLEL_MIN_CONES = 1000
 # at most 258 on 90 rows, ~105 on average; an event with more is found again in the fill)
 RUNS_PER_ROW = 3
 SCRATCH_RUNS_BYTES = 256_000_000
+# events handed out in chunks of this many (cones differ in cost up to ~10x; on a shared machine a
+# thread that gets less of a core takes fewer chunks)
+BUILD_CHUNK = 64
 
 
 # Stored precision of t_ij. uint8 (0.4 % steps of the event's peak, Chebyshev values good to
@@ -673,7 +676,9 @@ def build_system_matrix(
     tmp_pix = np.empty(max(1, n * cap), dtype=np.int32)
     tmp_len = np.empty(max(1, n * cap), dtype=np.int32)
     if n:
-        _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval, tmp_pix, tmp_len, cap)
+        with numba.parallel_chunksize(BUILD_CHUNK):
+            _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval, tmp_pix, tmp_len,
+                                 cap)  # fmt: skip
     seg_ptr = np.zeros(n + 1, dtype=np.int64)
     val_ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(nseg, out=seg_ptr[1:])
@@ -683,13 +688,12 @@ def build_system_matrix(
     vals = np.zeros(val_ptr[-1], dtype=value_dtype)
     scale = np.zeros(n, dtype=np.float64)
     if value_dtype is np.float32:
-        if n:
-            _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo,
-                                  seg_ptr, val_ptr, seg_pix, seg_len, vals, tmp_pix, tmp_len,
-                                  cap)  # fmt: skip
         blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
         if n:
-            _blocks(seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina),
+                                      *geo, seg_ptr, val_ptr, seg_pix, seg_len, vals, blk_pix,
+                                      tmp_pix, tmp_len, cap)  # fmt: skip
         ones = np.ones(n, dtype=np.float32)
         return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
     qmax = float(np.iinfo(value_dtype).max)
