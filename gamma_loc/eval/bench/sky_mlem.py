@@ -5,10 +5,11 @@ timings. Ours: system matrix (:func:`build_system_matrix`, float32 values) + 30 
 (:func:`mlem`), numba. Reference: the same model in plain numpy - t_ij from ``arccos`` of the dot
 products in blocks of cones, kept where within the same cutoff, then 30 iterations of
 ``np.add.reduceat`` forward and ``np.bincount`` back projections - on the same cones and
-sensitivity. Both timings include the system matrix. The note gives the CPU seconds of the build
-and of the iterations, the old uint8 kernel's figures, and the largest per-pixel relative
-difference of each image from the reference (the contract: < 1e-4). ``quick`` runs 3 reference
-iterations and scales them to 30, and compares images after 3 iterations (said in the note).
+sensitivity. Both timings include the system matrix. The note gives the CPU seconds and the wall
+time of the build and of the iterations in one run, the old uint8 kernel's figures, and the
+largest per-pixel relative difference of each image from the reference (the contract: < 1e-4).
+``quick`` runs 3 reference iterations and scales them to 30, and compares images after 3
+iterations (said in the note).
 """
 
 from __future__ import annotations
@@ -113,19 +114,23 @@ def run(quick: bool) -> BenchResult:
     result = {}
 
     def ours(value_dtype: type = np.float32, iterations: int = ITERATIONS) -> None:
-        c0 = time.process_time()
+        c0, w0 = time.process_time(), time.perf_counter()
         system = build_system_matrix(cones, grid, cutoff, True, value_dtype)
-        c1 = time.process_time()
+        c1, w1 = time.process_time(), time.perf_counter()
         result["image"] = mlem(system, s, iterations).image.reshape(-1).astype(np.float64)
         result["cpu"] = (c1 - c0, time.process_time() - c1)
+        result["wall"] = (w1 - w0, time.perf_counter() - w1)
         result["nnz"] = system.nnz
-        result["bytes"] = system.vals.nbytes + system.seg_pix.nbytes + system.seg_len.nbytes
+        # what the float32 passes read: values and block pixels (the runs only in the build)
+        index = system.blk_pix if system.blk_pix is not None else system.seg_pix
+        result["bytes"] = system.vals.nbytes + index.nbytes
 
     t_ours = median_time(ours, repeats=3 if quick else 7, warmup=1)
     # CPU seconds of one run (all threads): on a loaded shared machine the wall time says more
     # about the neighbours than about us
     ours()
     cpu_build, cpu_iter = result["cpu"]
+    wall_build, wall_iter = result["wall"]
     matrix_mb = result["bytes"] / 1e6
     t_old = median_time(lambda: ours(np.uint8), repeats=1 if quick else 3, warmup=1)
     cpu_old = sum(result["cpu"])
@@ -147,9 +152,10 @@ def run(quick: bool) -> BenchResult:
         rel[value_dtype] = float(np.max(np.abs(result["image"] - ref_image) / ref_image))
     note = (
         f"{len(cones)} MC cones, {grid.rows}x{grid.cols} grid, {result['nnz'] / 1e6:.1f} M "
-        f"non-zeros (float32 values in runs padded to 8, {matrix_mb:.0f} MB), numba threads "
-        f"{numba.get_num_threads()}, CPU-s per run (all threads) {cpu_build:.2f} build + "
-        f"{cpu_iter:.2f} iterations, load average {os.getloadavg()[0]:.1f}; old uint8 kernel "
+        f"non-zeros (float32 values in blocks of 8, runs padded to 8, {matrix_mb:.0f} MB with the "
+        f"block pixels), numba threads {numba.get_num_threads()}, one run: CPU-s (all threads) "
+        f"{cpu_build:.2f} build + {cpu_iter:.2f} iterations, wall {wall_build:.2f} + "
+        f"{wall_iter:.2f} s, load average {os.getloadavg()[0]:.1f}; old uint8 kernel "
         f"{t_old:.2f} s ({cpu_old:.2f} CPU-s); both timings include the system matrix "
         f"(reference: {t_build:.2f} s build + {t_iter:.3f} s/iteration"
         + (f", {ref_iters} iterations scaled to {ITERATIONS}" if ref_iters != ITERATIONS else "")
