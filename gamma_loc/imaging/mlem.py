@@ -638,8 +638,8 @@ BUILD_CHUNK = 64
 # Stored precision of t_ij. uint8 (0.4 % steps of the event's peak, Chebyshev values good to
 # 1e-3 of it): 1/4 of the traffic, but the image differs from the float model by ~2e-3 (median)
 # and up to 0.2 relative in faint pixels. float32 (EXACT_DEGREE fits): the image equals the float
-# model to ~3e-6; measured no slower per iteration (the passes are bound by the per-run loop
-# overhead, not by the stream, see docs/performance.md).
+# model to ~3e-6, and its passes run over blocks of PAD values (simd.py): 0.86 CPU-s for 30
+# iterations against 1.23 for loops per run (docs/performance.md); uint8 keeps the run loops.
 VALUE_DTYPE = np.float32
 VALUE_DTYPES = (np.uint8, np.float32)
 
