@@ -28,6 +28,7 @@ from numba import njit, prange
 
 from gamma_loc.imaging.cones import ConeSet
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
+from gamma_loc.imaging.simd import LANES, axpy8, mul8
 from gamma_loc.imaging.sky_grid import SkyGrid
 
 # Below this forward projection an event has no support in the current image (guard for 1/f).
@@ -35,7 +36,7 @@ TINY = 1e-30
 # Every run's values are stored padded with zeros to a multiple of PAD, so that the projection
 # loops run whole vectors and never a scalar remainder (1.6x faster on the real run lengths); the
 # pad reads and writes up to PAD - 1 pixels past a run (into the next row, or the arrays' tail).
-PAD = 8
+PAD = LANES  # also the block of the float32 passes (simd.py)
 
 
 @njit(cache=True, inline="always")
@@ -54,6 +55,9 @@ class SystemMatrix:
     val_ptr: np.ndarray  # (n + 1,) int64
     vals: np.ndarray  # (stored,) uint8 (VALUE_DTYPE), t_ij / scale_i, zero in the pads
     scale: np.ndarray  # (n,) float32, t_ij = vals * scale_i
+    # float32 values: first pixel of each block of PAD stored values (vals[PAD q : PAD q + PAD]
+    # covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD onwards
+    blk_pix: np.ndarray | None = None
 
     @property
     def events(self) -> int:
@@ -134,19 +138,20 @@ TABLE_BINS = 512  # kernel lookup table per event, in cos(angle) space
 
 
 @njit(cache=True)
-def _emit(lo, hi, row, cols, fill, seg_pix, seg_len, s0, ns):
-    """Record unwrapped columns lo..hi of a row as one or two runs; returns the new run count."""
+def _emit(lo, hi, row, cols, cap, seg_pix, seg_len, s0, ns):
+    """Record unwrapped columns lo..hi of a row as one or two runs (written while the event's
+    run count is below ``cap``); returns the new run count."""
     if hi < lo:
         return ns
     lo_w = lo % cols
     n = hi - lo + 1
     first = min(n, cols - lo_w)
-    if fill:
+    if ns < cap:
         seg_pix[s0 + ns] = row * cols + lo_w
         seg_len[s0 + ns] = first
     ns += 1
     if n > first:
-        if fill:
+        if ns < cap:
             seg_pix[s0 + ns] = row * cols
             seg_len[s0 + ns] = n - first
         ns += 1
@@ -164,9 +169,10 @@ def _stored(lo, hi, cols):
 
 
 @njit(cache=True)
-def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, fill,
+def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, cap,
                 seg_pix, seg_len, s0):  # fmt: skip
-    """Count (fill=False) or write the runs of event i; returns (runs, values)."""
+    """Count the runs of event i and write the first ``cap`` of them at ``s0``; returns
+    (runs, stored values)."""
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     rho_a = math.sqrt(ax * ax + ay * ay)
     phi_a = math.atan2(ay, ax)
@@ -208,7 +214,7 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
                         break
                     c1 -= 1
                 nv += _stored(c0, c1, cols)
-                ns = _emit(c0, c1, r, cols, fill, seg_pix, seg_len, s0, ns)
+                ns = _emit(c0, c1, r, cols, cap, seg_pix, seg_len, s0, ns)
                 continue
             # unwrapped columns may be negative: an open run is a flag, not start >= 0 (a
             # sentinel start = -1 lost the columns left of the seam: 0.2 relative in faint pixels)
@@ -225,7 +231,7 @@ def _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, c
                     running = True
                 elif not inside and running:
                     nv += _stored(start, cu - 1, cols)
-                    ns = _emit(start, cu - 1, r, cols, fill, seg_pix, seg_len, s0, ns)
+                    ns = _emit(start, cu - 1, r, cols, cap, seg_pix, seg_len, s0, ns)
                     running = False
     return ns, nv
 
@@ -243,35 +249,37 @@ def _kernel(th, inv2s2, e0, dot, use_kn):
     return t
 
 
+def _chebyshev_to_monomials_matrix(n: int) -> np.ndarray:
+    """(n, n) matrix taking f, the values at the n Chebyshev nodes cos(pi (m + 0.5) / n), to the
+    monomial coefficients (in x on [-1, 1]) of the interpolant through them. Built once here: a
+    per-event conversion cost n^2 cosines (a third of the fit)."""
+    m = np.arange(n)
+    # Chebyshev coefficients c = dct @ f
+    dct = 2.0 / n * np.cos(np.pi * np.outer(m, m + 0.5) / n)
+    dct[0] *= 0.5
+    # monomial coefficients of T_k, columns k: T_{k+1} = 2 x T_k - T_{k-1}
+    t = np.zeros((n, n))
+    t[0, 0] = 1.0
+    if n > 1:
+        t[1, 1] = 1.0
+    for k in range(2, n):
+        t[1:, k] = 2.0 * t[:-1, k - 1]
+        t[:, k] -= t[:, k - 2]
+    return np.ascontiguousarray(t @ dct)
+
+
 @njit(cache=True)
-def _chebyshev_to_monomials(f, mono):
-    """``mono[:]`` = monomial coefficients (in x on [-1, 1]) of the Chebyshev interpolant through
-    ``f``, the values at the n = f.size Chebyshev nodes cos(pi (m + 0.5) / n)."""
+def _to_monomials(f, mono, matrix):
+    """``mono[:]`` = matrix @ f (see _chebyshev_to_monomials_matrix)."""
     n = f.size
-    c = np.empty(n)
-    for k in range(n):
+    for j in range(n):
         acc = 0.0
         for m in range(n):
-            acc += f[m] * math.cos(math.pi * k * (m + 0.5) / n)
-        c[k] = 2.0 * acc / n
-    c[0] *= 0.5
-    # Chebyshev -> monomials: T_{k+1} = 2 x T_k - T_{k-1}
-    t_prev = np.zeros(n)
-    t_cur = np.zeros(n)
-    t_prev[0] = 1.0
-    t_cur[1] = 1.0
-    mono[:] = 0.0
-    mono[0] = c[0]
-    for j in range(n):
-        mono[j] += c[1] * t_cur[j]
-    for k in range(2, n):
-        t_next = -t_prev
-        for j in range(1, n):
-            t_next[j] += 2.0 * t_cur[j - 1]
-        for j in range(n):
-            mono[j] += c[k] * t_next[j]
-        t_prev = t_cur
-        t_cur = t_next
+            acc += matrix[j, m] * f[m]
+        mono[j] = acc
+
+
+_POLY_MONOMIALS = _chebyshev_to_monomials_matrix(POLY_DEGREE + 1)
 
 
 @njit(cache=True)
@@ -287,7 +295,7 @@ def _poly_fit(th, inv2s2, e0, dmin, dmax, use_kn, mono):
     for m in range(n):
         f[m] = _kernel(th, inv2s2, e0, mid + half * math.cos(math.pi * (m + 0.5) / n), use_kn)
         tmax = max(tmax, f[m])
-    _chebyshev_to_monomials(f, mono)
+    _to_monomials(f, mono, _POLY_MONOMIALS)
     # check between the nodes, the peak included
     err = 0.0
     for q in range(4 * n + 1):
@@ -414,6 +422,7 @@ def _event_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
 # sine / cosine, in which the kernel stays smooth) for bands that reach near the axis or its
 # opposite; events whose fit misses EXACT_TOLERANCE are evaluated pixel by pixel.
 EXACT_DEGREE = 16
+_EXACT_MONOMIALS = _chebyshev_to_monomials_matrix(EXACT_DEGREE + 1)
 EXACT_TOLERANCE = 1e-6  # of the event's peak value
 _NEAR_AXIS = 0.05  # 1 - |dot| below which a band is fitted in the half-angle variable
 
@@ -438,7 +447,7 @@ def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
     for m in range(n):
         v = mid + half * math.cos(math.pi * (m + 0.5) / n)
         f[m] = _kernel(th, inv2s2, e0, _dot_of(v, mode), use_kn)
-    _chebyshev_to_monomials(f, mono)
+    _to_monomials(f, mono, _EXACT_MONOMIALS)
     err = 0.0
     tmax = 0.0
     for q in range(8 * n + 1):
@@ -450,6 +459,41 @@ def _fit_exact(th, inv2s2, e0, lo, hi, mode, use_kn, mono):
             v = v * x + mono[d]
         err = max(err, abs(v - exact))
     return err, tmax
+
+
+@njit(cache=True, inline="always")
+def _as_tuple(m):
+    """The EXACT_DEGREE + 1 coefficients as a tuple: values in registers, not loads that the
+    vectoriser must check against the stores of the value loop."""
+    return (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11], m[12],
+            m[13], m[14], m[15], m[16])  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _horner(x, c):
+    """Degree-16 polynomial c[0] + c[1] x + ... by Horner, written out: a loop over a tuple's
+    index is not unrolled (a stack copy and a scalar loop), which stopped the vector loop."""
+    v = c[16] * x + c[15]
+    v = (((v * x + c[14]) * x + c[13]) * x + c[12]) * x + c[11]
+    v = (((v * x + c[10]) * x + c[9]) * x + c[8]) * x + c[7]
+    v = (((v * x + c[6]) * x + c[5]) * x + c[4]) * x + c[3]
+    return ((v * x + c[2]) * x + c[1]) * x + c[0]
+
+
+@njit(cache=True, fastmath=True)
+def _poly_run(out, ca, sa, a, b, c, coef):
+    """out[k] = max(0, poly(a ca[k] + b sa[k] + c)): the polynomial in dot, mapped to [-1, 1]."""
+    for k in range(out.size):
+        out[k] = max(0.0, _horner(a * ca[k] + b * sa[k] + c, coef))
+
+
+@njit(cache=True, fastmath=True)
+def _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef):
+    """out[k] = max(0, poly(x)), x the half-angle variable sqrt(sa_c + sb_c dot) mapped."""
+    for k in range(out.size):
+        dot = pa * ca[k] + pb * sa[k] + pc
+        x = (math.sqrt(max(0.0, sa_c + sb_c * dot)) - mid) * inv_half
+        out[k] = max(0.0, _horner(x, coef))
 
 
 @njit(cache=True)
@@ -484,6 +528,7 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
         fitted = tmax > 0 and err <= EXACT_TOLERANCE * tmax
     inv_half = 2.0 / (hi - lo) if hi > lo else 0.0
     mid = 0.5 * (hi + lo)
+    coef = _as_tuple(mono)
     p = val_ptr[i]
     for s in range(seg_ptr[i], seg_ptr[i + 1]):
         j0 = seg_pix[s]
@@ -500,30 +545,47 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
             for k in range(n):
                 out[k] = _kernel(th, inv2s2, e0, pa * ca[k] + pb * sa[k] + pc, use_kn)
         elif mode == 0:
-            for k in range(n):
-                x = (pa * ca[k] + pb * sa[k] + pc - mid) * inv_half
-                v = mono[EXACT_DEGREE]
-                for d in range(EXACT_DEGREE - 1, -1, -1):
-                    v = v * x + mono[d]
-                out[k] = max(0.0, v)
+            _poly_run(out, ca, sa, pa * inv_half, pb * inv_half, (pc - mid) * inv_half, coef)
         else:
-            for k in range(n):
-                dot = pa * ca[k] + pb * sa[k] + pc
-                x = (math.sqrt(max(0.0, sa_c + sb_c * dot)) - mid) * inv_half
-                v = mono[EXACT_DEGREE]
-                for d in range(EXACT_DEGREE - 1, -1, -1):
-                    v = v * x + mono[d]
-                out[k] = max(0.0, v)
+            _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef)
         p += _padded(n)
 
 
+@njit(cache=True, inline="always")
+def _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+             seg_pix, seg_len, tmp_pix, tmp_len, cap):  # fmt: skip
+    """Event i's runs into place: copied from the count pass's scratch rows, or found again
+    where the event had more than ``cap`` runs."""
+    s0 = seg_ptr[i]
+    ns = seg_ptr[i + 1] - s0
+    if ns <= cap:
+        seg_pix[s0 : s0 + ns] = tmp_pix[i * cap : i * cap + ns]
+        seg_len[s0 : s0 + ns] = tmp_len[i * cap : i * cap + ns]
+    else:
+        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, ns,
+                    seg_pix, seg_len, s0)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix):
+    """blk_pix of event i: first pixel of each block of PAD stored values (see SystemMatrix)."""
+    q = val_ptr[i] // PAD
+    for s in range(seg_ptr[i], seg_ptr[i + 1]):
+        j0 = seg_pix[s]
+        for k in range(_padded(seg_len[s]) // PAD):
+            blk_pix[q] = j0 + PAD * k
+            q += 1
+
+
 def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
-                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals):  # fmt: skip
+                   cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, blk_pix, tmp_pix, tmp_len,
+                   cap):  # fmt: skip
     for i in prange(cos_t.size):
-        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, True,
-                    seg_pix, seg_len, seg_ptr[i])  # fmt: skip
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                       sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
 _fill_exact = {
@@ -532,20 +594,24 @@ _fill_exact = {
 }
 
 
-def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval):
-    dummy = np.zeros(1, dtype=np.int32)
+def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
+                  tmp_pix, tmp_len, cap):  # fmt: skip
+    """Runs and stored values per event; the first ``cap`` runs of event i go to scratch rows
+    tmp_*[i cap : (i + 1) cap], so that the fill does not find them again (the run finder
+    was a third of the build, twice)."""
     for i in prange(cos_t.size):
         ns, nv = _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az,
-                             cols, False, dummy, dummy, 0)  # fmt: skip
+                             cols, cap, tmp_pix, tmp_len, i * cap)  # fmt: skip
         nseg[i] = ns
         nval[i] = nv
 
 
 def _fill_all_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
-              cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, qmax, scale):  # fmt: skip
+              cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, qmax, scale, tmp_pix, tmp_len,
+              cap):  # fmt: skip
     for i in prange(cos_t.size):
-        _event_runs(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, True,
-                    seg_pix, seg_len, seg_ptr[i])  # fmt: skip
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _event_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                       sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals, qmax,
                       scale)  # fmt: skip
@@ -560,13 +626,20 @@ _fill_all = {
     False: njit(cache=True, nogil=True)(_fill_all_py),
 }
 PARALLEL_MIN_CONES = 1000
+# scratch for the count pass's runs: RUNS_PER_ROW x rows per event (the benchmark's cones have
+# at most 258 on 90 rows, ~105 on average; an event with more is found again in the fill)
+RUNS_PER_ROW = 3
+SCRATCH_RUNS_BYTES = 256_000_000
+# events handed out in chunks of this many (cones differ in cost up to ~10x; on a shared machine a
+# thread that gets less of a core takes fewer chunks)
+BUILD_CHUNK = 64
 
 
 # Stored precision of t_ij. uint8 (0.4 % steps of the event's peak, Chebyshev values good to
 # 1e-3 of it): 1/4 of the traffic, but the image differs from the float model by ~2e-3 (median)
 # and up to 0.2 relative in faint pixels. float32 (EXACT_DEGREE fits): the image equals the float
-# model to ~3e-6; measured no slower per iteration (the passes are bound by the per-run loop
-# overhead, not by the stream, see docs/performance.md).
+# model to ~3e-6, and its passes run over blocks of PAD values (simd.py): 0.86 CPU-s for 30
+# iterations against 1.23 for loops per run (docs/performance.md); uint8 keeps the run loops.
 VALUE_DTYPE = np.float32
 VALUE_DTYPES = (np.uint8, np.float32)
 
@@ -595,8 +668,17 @@ def build_system_matrix(
     nval = np.zeros(n, dtype=np.int64)
     geo = (sin_el, cos_el, cos_az, sin_az, grid.cols)
     parallel = n >= PARALLEL_MIN_CONES and numba.get_num_threads() > 1
+    # scratch rows for the runs the count pass finds (none past SCRATCH_RUNS_BYTES: then the
+    # fill finds them again)
+    cap = RUNS_PER_ROW * grid.rows
+    if n * cap * 8 > SCRATCH_RUNS_BYTES:
+        cap = 0
+    tmp_pix = np.empty(max(1, n * cap), dtype=np.int32)
+    tmp_len = np.empty(max(1, n * cap), dtype=np.int32)
     if n:
-        _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval)
+        with numba.parallel_chunksize(BUILD_CHUNK):
+            _count_all[parallel](axis, cos_t, sigma, cutoff, *geo, nseg, nval, tmp_pix, tmp_len,
+                                 cap)  # fmt: skip
     seg_ptr = np.zeros(n + 1, dtype=np.int64)
     val_ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(nseg, out=seg_ptr[1:])
@@ -606,15 +688,18 @@ def build_system_matrix(
     vals = np.zeros(val_ptr[-1], dtype=value_dtype)
     scale = np.zeros(n, dtype=np.float64)
     if value_dtype is np.float32:
+        blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
         if n:
-            _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo,
-                                  seg_ptr, val_ptr, seg_pix, seg_len, vals)  # fmt: skip
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina),
+                                      *geo, seg_ptr, val_ptr, seg_pix, seg_len, vals, blk_pix,
+                                      tmp_pix, tmp_len, cap)  # fmt: skip
         ones = np.ones(n, dtype=np.float32)
-        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones)
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
-                  val_ptr, seg_pix, seg_len, vals, qmax, scale)  # fmt: skip
+                  val_ptr, seg_pix, seg_len, vals, qmax, scale, tmp_pix, tmp_len, cap)  # fmt: skip
     return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, scale.astype(np.float32))
 
 
@@ -662,12 +747,14 @@ def _em_pass_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, b
                 p += n
 
 
-def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back,
-                      scratch_len):  # fmt: skip
-    """_em_pass_py for float32 values (the same fused pass: an event's forward projection, then
-    its back projection while its values are still in L1; one back array per chunk of events,
-    summed in _update). The forward products go to a scratch row summed once per event: a sum
-    per run (~36 values) chained each run's horizontal add to the next run's (15 % slower)."""
+def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch_len):
+    """_em_pass_py for float32 values in blocks of PAD (see SystemMatrix.blk_pix): an event's
+    forward projection, then its back projection while its values are still in L1; one back
+    array per chunk of events, summed in _update. One 8-wide multiply / multiply-add per block
+    (simd.py): a loop over an event's blocks has one exit per event, where a loop per run (~36
+    values) paid vector epilogues and a mispredicted exit per run (40 % more CPU). The forward
+    products go to a scratch row summed once per event (a sum chained block to block is
+    latency-bound)."""
     for c in prange(bounds.size - 1):
         b = back[c]
         b[:] = 0.0
@@ -675,33 +762,19 @@ def _em_pass_float_py(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bou
         for i in range(bounds[c], bounds[c + 1]):
             if not active[i]:
                 continue
-            p0 = val_ptr[i]
-            p = p0
-            for s in range(seg_ptr[i], seg_ptr[i + 1]):
-                j0 = seg_pix[s]
-                n = _padded(seg_len[s])
-                lv = lam[j0 : j0 + n]
-                vv = vals[p : p + n]
-                pv = prod[p - p0 : p - p0 + n]
-                for k in range(n):
-                    pv[k] = vv[k] * lv[k]
-                p += n
+            q0 = val_ptr[i] // PAD
+            q1 = val_ptr[i + 1] // PAD
+            for q in range(q0, q1):
+                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, blk_pix[q])
             f = np.float32(0.0)
-            for k in range(p - p0):
+            for k in range(PAD * (q1 - q0)):
                 f += prod[k]
             if not (f > TINY):
                 active[i] = False
                 continue
             w = np.float32(1.0) / f
-            p = val_ptr[i]
-            for s in range(seg_ptr[i], seg_ptr[i + 1]):
-                j0 = seg_pix[s]
-                n = _padded(seg_len[s])
-                bv = b[j0 : j0 + n]
-                vv = vals[p : p + n]
-                for k in range(n):
-                    bv[k] += vv[k] * w
-                p += n
+            for q in range(q0, q1):
+                axpy8(b, blk_pix[q], vals, PAD * q, w)
 
 
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
@@ -797,8 +870,9 @@ def mlem(
     if system.vals.dtype == np.float32:
         scratch_len = int(row_nnz.max())
 
-        def em_pass(*args):
-            _em_pass_float[parallel](*args, scratch_len)
+        def em_pass(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
+            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, vals, bounds, back,
+                                     scratch_len)  # fmt: skip
     else:
         em_pass = _em_pass_parallel if parallel else _em_pass_serial
     chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1
