@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 BENCHMARK_MODULES: dict[str, str] = {
     "mlem_10k_cones_2deg_30it": "gamma_loc.eval.bench.sky_mlem",
     "map_update_3p4M_voxels": "gamma_loc.eval.bench.map_update",
+    "map_update_3p4M_voxels_one_busy_core": "gamma_loc.eval.bench.map_update",
     "planner_decision": "gamma_loc.eval.bench.planner",
     "mc_photons_per_s_per_core": "gamma_loc.eval.bench.monte_carlo",
     "decoder_hits_per_s": "gamma_loc.eval.bench.decoder",

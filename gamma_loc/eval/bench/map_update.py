@@ -3,11 +3,20 @@
 Ours: :meth:`VoxelGrid.update` (eq. 2 + projection + Algorithm 1, numba, float32). Reference:
 :func:`gamma_loc.mapping.occupancy.kernels.reference_update`, the same update in plain numpy
 (meshgrid of centres, rotation, ``SkyGrid.sample``, ``np.where``), on the same map, image and pose.
+
+``map_update_3p4M_voxels_one_busy_core``: the same two timings while one other CPU-bound
+process (a Python busy loop, started before and stopped after the timed region) runs: the
+DESIGN target holds "with the machine loaded".
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 
 import numba
 import numpy as np
@@ -21,6 +30,7 @@ from gamma_loc.mapping.occupancy.algorithm1 import occupancy_image
 from gamma_loc.mapping.occupancy.grid import VoxelGrid
 
 NAME = "map_update_3p4M_voxels"
+NAME_BUSY = "map_update_3p4M_voxels_one_busy_core"
 TARGET_S = 0.05  # DESIGN.md section 8
 
 
@@ -55,7 +65,39 @@ def _setup() -> tuple[VoxelGrid, list[DwellImage]]:
     return grid, dwells
 
 
+@contextlib.contextmanager
+def one_busy_core() -> Iterator[int]:
+    """A child process that spins on one core until the block ends; yields its pid."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", "print('busy', flush=True)\nwhile True: pass"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        if child.stdout is None or child.stdout.readline().strip() != "busy":
+            raise RuntimeError("the busy-loop child did not start")
+        yield child.pid
+    finally:
+        child.kill()
+        child.wait()
+
+
+def _busy_cpu_s(pid: int) -> float:
+    """CPU seconds the child has used (utime + stime from /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def run(quick: bool) -> BenchResult:
+    return _measure(quick, NAME, contextlib.nullcontext(None))
+
+
+def run_one_busy_core(quick: bool) -> BenchResult:
+    return _measure(quick, NAME_BUSY, one_busy_core())
+
+
+def _measure(quick: bool, name: str, load: contextlib.AbstractContextManager) -> BenchResult:
     grid, dwells = _setup()
     probe = dwells[1]
     base = grid.prob.copy()
@@ -86,17 +128,22 @@ def run(quick: bool) -> BenchResult:
         )
 
     repeats = 3 if quick else 15
-    # The copy-back of `base` (13.5 MB) is inside both timings; measure it to report it.
-    copy_s = median_time(lambda: np.copyto(ref_prob, base), repeats=repeats)
-    t_ours = median_time(ours, repeats=repeats, warmup=2)
-    cpu0 = time.process_time()
-    for _ in range(repeats):
-        ours()
-    cpu_ours = (time.process_time() - cpu0) / repeats  # all threads: robust to a busy machine
-    t_ref = median_time(reference, repeats=1 if quick else 3, warmup=0)
+    with load as busy_pid:
+        wall0, busy0 = time.perf_counter(), _busy_cpu_s(busy_pid) if busy_pid else 0.0
+        # The copy-back of `base` (13.5 MB) is inside both timings; measure it to report it.
+        copy_s = median_time(lambda: np.copyto(ref_prob, base), repeats=repeats)
+        t_ours = median_time(ours, repeats=repeats, warmup=2)
+        cpu0 = time.process_time()
+        for _ in range(repeats):
+            ours()
+        cpu_ours = (time.process_time() - cpu0) / repeats  # all threads: robust to load
+        t_ref = median_time(reference, repeats=1 if quick else 3, warmup=0)
+        if busy_pid:
+            share = (_busy_cpu_s(busy_pid) - busy0) / (time.perf_counter() - wall0)
+    busy = f"; the busy child used {share:.2f} of a core meanwhile" if busy_pid else ""
     agree = float(np.mean(np.abs(ref_prob - grid.prob) <= 1e-3))
     return BenchResult(
-        name=NAME,
+        name=name,
         value=t_ours,
         unit="s",
         reference_value=t_ref,
@@ -104,9 +151,10 @@ def run(quick: bool) -> BenchResult:
         note=(
             f"{grid.size} voxels, 2-deg image, {numba.get_num_threads()} numba threads, "
             f"{cpu_ours * 1e3:.1f} ms CPU per update (all threads); both timings include a "
-            f"{copy_s * 1e3:.1f} ms map reset; voxels agreeing with the reference: {agree:.5f}"
+            f"{copy_s * 1e3:.1f} ms map reset; voxels agreeing with the reference: "
+            f"{agree:.5f}{busy}"
         ),
     )
 
 
-BENCHMARKS = [Benchmark(NAME, run)]
+BENCHMARKS = [Benchmark(NAME, run), Benchmark(NAME_BUSY, run_one_busy_core)]

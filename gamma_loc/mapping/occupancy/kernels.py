@@ -63,8 +63,8 @@ def _sample(image, cx, cy, cz, row_scale, col_scale):
     rho = math.sqrt(cx * cx + cy * cy)
     fr = fast_atan2(rho, cz) * row_scale - np.float32(0.5)
     fc = (fast_atan2(cy, cx) + _PI) * col_scale - np.float32(0.5)
-    r0 = int(math.floor(fr))
-    c0 = int(math.floor(fc))
+    r0 = int(np.floor(fr))
+    c0 = int(np.floor(fc))
     wr = fr - np.float32(r0)
     wc = fc - np.float32(c0)
     r0c = min(max(r0, 0), rows - 1)
@@ -80,13 +80,32 @@ def _sample(image, cx, cy, cz, row_scale, col_scale):
     return (one - wr) * top + wr * bottom
 
 
+@njit(cache=True)
+def _padded(image):
+    """``image`` with the clamp and the wrap of SkyGrid.sample built in: a copy of row 0 above,
+    of the last row below, and of column 0 on the right, so that the four bilinear taps of a
+    sample are ``base``, ``base + 1``, ``base + width`` and ``base + width + 1`` of one flat
+    index (one int32 per voxel instead of four)."""
+    rows, cols = image.shape
+    out = np.empty((rows + 2, cols + 1), dtype=np.float32)
+    for r in range(rows + 2):
+        src = min(max(r - 1, 0), rows - 1)
+        for c in range(cols):
+            out[r, c] = image[src, c]
+        out[r, cols] = image[src, 0]
+    return out
+
+
 @njit(inline="always", fastmath=True, cache=True, error_model="numpy")
-def _line_taps(taps, wr, wc, bx, by, bz, r02, r12, r22, zs, cz, rows, cols, row_scale, col_scale):
-    """The bilinear taps of every voxel on one z-line, as SkyGrid.sample places them: flat
-    image indices of (r0, c0), (r0, c1), (r1, c0) in ``taps[0:3]`` and the weights. Geometry
-    and index maths only, no loads from the image, so this loop runs in SIMD lanes."""
+def _line_taps(base, wr, wc, bx, by, bz, r02, r12, r22, zs, cz, rows, cols, row_scale, col_scale):
+    """The bilinear taps of every voxel on one z-line, as SkyGrid.sample places them: the flat
+    index of tap (r0, c0) in the padded image (:func:`_padded`) in ``base`` and the weights.
+    Geometry and index maths only, no loads from the image, so this loop runs in SIMD lanes.
+    ``np.floor`` keeps float32 (``math.floor`` returns int64, and int64 <-> float conversions
+    have no AVX2 instruction: with it this loop took twice as long)."""
     half = np.float32(0.5)
     one = np.float32(1.0)
+    width = cols + 1
     for k in range(zs.size):
         dz = zs[k] - cz
         cx = bx + r02 * dz
@@ -95,35 +114,31 @@ def _line_taps(taps, wr, wc, bx, by, bz, r02, r12, r22, zs, cz, rows, cols, row_
         rho = math.sqrt(cx * cx + cy * cy)
         fr = fast_atan2(rho, cz_) * row_scale - half
         fc = (fast_atan2(cy, cx) + _PI) * col_scale - half
-        r0f = math.floor(fr)
-        c0f = math.floor(fc)
+        r0f = np.floor(fr)
+        c0f = np.floor(fc)
         wr[k] = fr - r0f
         wc[k] = fc - c0f
-        r0 = np.int32(r0f)
+        # rows clamp at the poles (padded rows -1 and `rows`); fc lies in [-0.5, cols - 0.5],
+        # so columns wrap once (padded column `cols` is column 0)
+        r0 = min(max(np.int32(r0f), -1), rows - 1)
         c0 = np.int32(c0f)
-        # rows clamp at the poles; fc lies in [-0.5, cols - 0.5], so columns wrap once
-        r0c = min(max(r0, 0), rows - 1)
-        r1c = min(max(r0 + 1, 0), rows - 1)
         c0w = c0 + cols if c0 < 0 else c0
         c0w = c0w - cols if c0w >= cols else c0w
-        c1w = c0w + 1
-        c1w = 0 if c1w >= cols else c1w
-        taps[0, k] = r0c * cols + c0w
-        taps[1, k] = r0c * cols + c1w
-        taps[2, k] = r1c * cols + c0w
-        taps[3, k] = r1c * cols + c1w
+        base[k] = (r0 + 1) * width + c0w
     return one
 
 
 @njit(fastmath=True, cache=True)
-def _update_plane(prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg):
+def _update_plane(prob, i, xs, ys, zs, rot_t, cam, padded, threshold, alpha_pos, alpha_neg):
     """Algorithm 1 on the x-plane i (see :func:`project_update`); returns its positives."""
     nz = zs.size
-    rows, cols = p_image.shape
-    flat = p_image.ravel()
+    rows = padded.shape[0] - 2
+    cols = padded.shape[1] - 1
+    width = cols + 1
+    flat = padded.ravel()
     row_scale = np.float32(rows / math.pi)
     col_scale = np.float32(cols / (2.0 * math.pi))
-    taps = np.empty((4, nz), dtype=np.int32)
+    base = np.empty(nz, dtype=np.int32)
     wr = np.empty(nz, dtype=np.float32)
     wc = np.empty(nz, dtype=np.float32)
     one = np.float32(1.0)
@@ -134,13 +149,14 @@ def _update_plane(prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos
         bx = rot_t[0, 0] * dx + rot_t[0, 1] * dy
         by = rot_t[1, 0] * dx + rot_t[1, 1] * dy
         bz = rot_t[2, 0] * dx + rot_t[2, 1] * dy
-        _line_taps(taps, wr, wc, bx, by, bz, rot_t[0, 2], rot_t[1, 2], rot_t[2, 2], zs, cam[2],
+        _line_taps(base, wr, wc, bx, by, bz, rot_t[0, 2], rot_t[1, 2], rot_t[2, 2], zs, cam[2],
                    np.int32(rows), np.int32(cols), row_scale, col_scale)  # fmt: skip
         line = prob[i, j]
         for k in range(nz):
+            b = base[k]
             w = wc[k]
-            top = (one - w) * flat[taps[0, k]] + w * flat[taps[1, k]]
-            bottom = (one - w) * flat[taps[2, k]] + w * flat[taps[3, k]]
+            top = (one - w) * flat[b] + w * flat[b + 1]
+            bottom = (one - w) * flat[b + width] + w * flat[b + width + 1]
             p = (one - wr[k]) * top + wr[k] * bottom
             m = line[k]
             positive = p >= threshold
@@ -162,10 +178,11 @@ def project_update(prob, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, 
     Per z-line of voxels two loops: the directions' image coordinates (vectorised,
     :func:`_line_taps`), then the four gathers and the update.
     """
+    padded = _padded(p_image)
     positives = 0
     for i in prange(prob.shape[0]):
         positives += _update_plane(
-            prob, i, xs, ys, zs, rot_t, cam, p_image, threshold, alpha_pos, alpha_neg
+            prob, i, xs, ys, zs, rot_t, cam, padded, threshold, alpha_pos, alpha_neg
         )
     return positives
 
