@@ -70,6 +70,34 @@ def test_vector_rows_reconstruct_the_scalar_image(hits_and_poses, klein_nishina)
     assert np.allclose(ours.log_likelihood, trace, rtol=1e-6, atol=1e-6 * np.abs(trace).max())
 
 
+@pytest.mark.parametrize(("parallel", "stored_mb"), [(False, 512.0), (True, 512.0), (True, 1e-6)])
+def test_stored_rows_and_two_threads_reconstruct_todays_image(
+    hits_and_poses, monkeypatch, parallel, stored_mb
+):
+    """Rows stored from a level's second iteration on (or, over the budget, recomputed), on one
+    thread or on every thread, give the image of the recomputed rows on one thread (the
+    reconstruction before the stored rows). The parallel path once lost its chunks' scalar sums
+    (background and log-likelihood came out 0): this is the test that catches it."""
+    from gamma_loc.mapping.mlem3d import mlem
+
+    parts, poses = hits_and_poses
+    data = data_from_dwells(parts, poses, [40.0] * 5, "Cs-137")
+    monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 10**15)
+    ref = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=0.0))
+    if parallel:
+        assert mlem.numba.get_num_threads() > 1, "the parallel path needs two numba threads"
+        monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 0)
+    ours = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=stored_mb))
+    assert np.array_equal(ours.voxels.centres, ref.voxels.centres)
+    a, b = ours.activity_bq, ref.activity_bq
+    held = b > 1e-4 * b.max()
+    assert held.sum() > 100
+    assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
+    assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
+    assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-6)
+    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-9)
+
+
 def test_kernel_name_is_checked():
     with pytest.raises(ValueError, match="kernel"):
         Mlem3dConfig(kernel="gpu")

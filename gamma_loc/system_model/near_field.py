@@ -38,6 +38,7 @@ take grouped arrays (:class:`EventArrays`, :class:`PoseSamples`) and the model's
 from __future__ import annotations
 
 import math
+import types
 from typing import NamedTuple
 
 import numpy as np
@@ -296,10 +297,21 @@ def _trajectory_sensitivity(poses, points, model, want_grad, out, grad_out):
 def serial_and_parallel(kernel, **options) -> dict:
     """``{True: parallel, False: serial}`` numba builds of a kernel that loops with prange
     (waking the second thread costs milliseconds on a busy machine: small problems run
-    serially)."""
+    serially).
+
+    The parallel build is of a copy of the function under another ``__qualname__``: numba's
+    cache file is named after the qualified name and its index key holds the signature but
+    not ``parallel``, so two builds of one function shared one cache entry and, from the
+    second process on, the "parallel" build ran the serial code (one core busy)."""
+    twin = types.FunctionType(
+        kernel.__code__, kernel.__globals__, kernel.__name__, kernel.__defaults__,
+        kernel.__closure__,
+    )  # fmt: skip
+    twin.__qualname__ = kernel.__qualname__ + "_parallel"
+    twin.__doc__ = kernel.__doc__
     return {
-        parallel: njit(cache=True, fastmath=True, parallel=parallel, **options)(kernel)
-        for parallel in (True, False)
+        True: njit(cache=True, fastmath=True, parallel=True, **options)(twin),
+        False: njit(cache=True, fastmath=True, parallel=False, **options)(kernel),
     }
 
 

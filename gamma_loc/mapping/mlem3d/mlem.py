@@ -139,31 +139,37 @@ def _event_row(i, ev, vox, k, idx, val):
     return nb
 
 
+@njit(cache=True, fastmath=True)
+def _em_chunk(c, ev, vox, k, lam, lam_bg, buf):
+    """Chunk c's events of :func:`_em_pass_py` (its own function: numba's parfor lowering lost
+    the scalar sums ``bb`` and ``lf`` of a prange body written inline: they came out 0)."""
+    nvox = vox.centres.shape[0]
+    idx = np.empty(nvox, dtype=np.int32)
+    val = np.empty(nvox, dtype=np.float64)
+    b = buf.back[c]
+    b[:] = 0.0
+    bb = 0.0
+    lf = 0.0
+    for i in range(buf.bounds[c], buf.bounds[c + 1]):
+        nb = _event_row(i, ev, vox, k, idx, val)
+        fwd = ev.beta[i] * lam_bg
+        for m in range(nb):
+            fwd += val[m] * lam[idx[m]]
+        if not (fwd > 1e-300):
+            continue
+        inv = 1.0 / fwd
+        for m in range(nb):
+            b[idx[m]] += val[m] * inv
+        bb += ev.beta[i] * inv
+        lf += math.log(fwd)
+    buf.back_bg[c] = bb
+    buf.logf[c] = lf
+
+
 def _em_pass_py(ev, vox, k, lam, lam_bg, buf):
     """One MLEM iteration's projections: back[c] += t_ij / f_i over chunk c's events."""
-    nvox = vox.centres.shape[0]
-    bounds = buf.bounds
-    for c in prange(bounds.size - 1):
-        idx = np.empty(nvox, dtype=np.int32)
-        val = np.empty(nvox, dtype=np.float64)
-        b = buf.back[c]
-        b[:] = 0.0
-        bb = 0.0
-        lf = 0.0
-        for i in range(bounds[c], bounds[c + 1]):
-            nb = _event_row(i, ev, vox, k, idx, val)
-            fwd = ev.beta[i] * lam_bg
-            for m in range(nb):
-                fwd += val[m] * lam[idx[m]]
-            if not (fwd > 1e-300):
-                continue
-            inv = 1.0 / fwd
-            for m in range(nb):
-                b[idx[m]] += val[m] * inv
-            bb += ev.beta[i] * inv
-            lf += math.log(fwd)
-        buf.back_bg[c] = bb
-        buf.logf[c] = lf
+    for c in prange(buf.bounds.size - 1):
+        _em_chunk(c, ev, vox, k, lam, lam_bg, buf)
 
 
 _em_pass = serial_and_parallel(_em_pass_py, nogil=True)
@@ -275,31 +281,100 @@ def _dense_row(i, ev, vox, k, lam, t):
     return fwd
 
 
-def _dense_pass_py(ev, vox, k, lam, lam_bg, buf):
-    """One MLEM iteration's projections (:func:`_dense_row` per event): back[c] += t_ij / f_i
-    over chunk c's events."""
+class StoredRows(NamedTuple):
+    """The non-zero t_ij of every event, event i's in ``[offsets[i], offsets[i + 1])``."""
+
+    offsets: np.ndarray  # (n + 1,) int64
+    idx: np.ndarray  # (nnz,) int32 voxel index
+    val: np.ndarray  # (nnz,) float32 t_ij, exactly as :func:`_dense_row` computed it
+
+
+COUNT, STORE = 1, 2  # _dense_pass modes besides 0: count each row's non-zeros, or store them
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
+    """Chunk c's events of :func:`_dense_pass_py` (its own function: see :func:`_em_chunk`)."""
     nvox = vox.cx.size
-    bounds = buf.bounds
-    for c in prange(bounds.size - 1):
-        t = np.empty(nvox, dtype=np.float32)
-        b = buf.back[c]
-        b[:] = 0.0
-        bb = 0.0
-        lf = 0.0
-        for i in range(bounds[c], bounds[c + 1]):
-            fwd = ev.beta[i] * lam_bg + _dense_row(i, ev, vox, k, lam, t)
-            if not (fwd > 1e-300):
-                continue
-            inv = 1.0 / fwd
+    t = np.empty(nvox, dtype=np.float32)
+    packed_idx = np.empty(nvox, dtype=np.int32)
+    packed_val = np.empty(nvox, dtype=np.float32)
+    b = buf.back[c]
+    b[:] = 0.0
+    bb = 0.0
+    lf = 0.0
+    for i in range(buf.bounds[c], buf.bounds[c + 1]):
+        fwd = ev.beta[i] * lam_bg + _dense_row(i, ev, vox, k, lam, t)
+        if mode == COUNT:
+            count = 0
             for j in range(nvox):
-                b[j] += t[j] * inv
-            bb += ev.beta[i] * inv
-            lf += math.log(fwd)
-        buf.back_bg[c] = bb
-        buf.logf[c] = lf
+                count += t[j] != 0.0
+            nnz[i] = count
+        elif mode == STORE:
+            # branch-free packing (a write per voxel, the cursor moves on non-zeros only)
+            o = 0
+            for j in range(nvox):
+                packed_idx[o] = j
+                packed_val[o] = t[j]
+                o += t[j] != 0.0
+            start = rows.offsets[i]
+            rows.idx[start : start + o] = packed_idx[:o]
+            rows.val[start : start + o] = packed_val[:o]
+        if not (fwd > 1e-300):
+            continue
+        inv = 1.0 / fwd
+        for j in range(nvox):
+            b[j] += t[j] * inv
+        bb += ev.beta[i] * inv
+        lf += math.log(fwd)
+    buf.back_bg[c] = bb
+    buf.logf[c] = lf
+
+
+def _dense_pass_py(ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
+    """One MLEM iteration's projections (:func:`_dense_row` per event): back[c] += t_ij / f_i
+    over chunk c's events. ``mode`` COUNT also writes each event's number of non-zero t_ij into
+    ``nnz``; STORE also writes them into ``rows`` (offsets from a COUNT pass)."""
+    for c in prange(buf.bounds.size - 1):
+        _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows)
 
 
 _dense_pass = serial_and_parallel(_dense_pass_py, nogil=True, error_model="numpy")
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _stored_chunk(c, beta, rows, lam, lam_bg, buf):
+    """Chunk c's events of :func:`_stored_pass_py`."""
+    offsets, idx, val = rows.offsets, rows.idx, rows.val
+    b = buf.back[c]
+    b[:] = 0.0
+    bb = 0.0
+    lf = 0.0
+    for i in range(buf.bounds[c], buf.bounds[c + 1]):
+        fwd = beta[i] * lam_bg
+        for m in range(offsets[i], offsets[i + 1]):
+            fwd += val[m] * lam[idx[m]]
+        if not (fwd > 1e-300):
+            continue
+        inv = 1.0 / fwd
+        for m in range(offsets[i], offsets[i + 1]):
+            b[idx[m]] += val[m] * inv
+        bb += beta[i] * inv
+        lf += math.log(fwd)
+    buf.back_bg[c] = bb
+    buf.logf[c] = lf
+
+
+def _stored_pass_py(beta, rows, lam, lam_bg, buf):
+    """:func:`_dense_pass_py` over stored rows: the same sums over the non-zero t_ij only."""
+    for c in prange(buf.bounds.size - 1):
+        _stored_chunk(c, beta, rows, lam, lam_bg, buf)
+
+
+_stored_pass = serial_and_parallel(_stored_pass_py, nogil=True, error_model="numpy")
+_NO_ROWS = StoredRows(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32))
+_NO_NNZ = np.zeros(0, np.int64)
+STORED_BYTES_PER_PAIR = 8  # int32 index + float32 value
 
 
 @dataclass(frozen=True)
@@ -315,6 +390,9 @@ class Mlem3dConfig:
     # rows: "vector" (branch-free, SIMD, docs/performance.md) or "scalar" (the original loop,
     # kept as the reference the vector rows are tested against)
     kernel: str = "vector"
+    # the vector rows of a level are stored (sparse, exact) from its second iteration on when
+    # their non-zeros fit in this many MB; larger problems recompute the rows every iteration
+    stored_rows_mb: float = 512.0
 
     def __post_init__(self) -> None:
         if not (0.01 <= self.coarse_voxel_m <= 5.0 and 0 <= self.levels <= 6):
@@ -325,6 +403,8 @@ class Mlem3dConfig:
             raise ValueError("refine_mass must be in (0, 1] and max_refined >= 1")
         if not 1.0 <= self.cutoff_sigma <= 6.0:
             raise ValueError("cutoff_sigma must be in [1, 6]")
+        if not 0.0 <= self.stored_rows_mb <= 1e6:
+            raise ValueError("stored_rows_mb must be in [0, 1e6]")
         if self.kernel not in ("vector", "scalar"):
             raise ValueError(f"kernel must be 'vector' or 'scalar', got {self.kernel!r}")
 
@@ -446,15 +526,49 @@ class Mlem3d:
             np.zeros(chunks),
             np.zeros(chunks),
         )
-        em = (_dense_pass if self.config.kernel == "vector" else _em_pass)[parallel]
         lam = np.ascontiguousarray(lam, dtype=np.float64)
-        for _ in range(int(iterations)):
-            em(self.events, voxels, self.constants, lam, lam_bg, buf)
+        passes = self._passes(voxels, buf, parallel, int(iterations))
+        for em in passes:
+            em(lam, lam_bg)
             trace.append(float(buf.logf.sum() - sens @ lam - lam_bg * live))
             lam = lam * buf.back.sum(axis=0) * inv_s
             lam_bg = lam_bg * float(buf.back_bg.sum()) / live
             lam[~np.isfinite(lam)] = 0.0
         return lam, float(lam_bg), sens
+
+    def _passes(self, voxels, buf: EmBuffers, parallel: bool, iterations: int):
+        """The projections of each iteration, as callables of (lam, lam_bg).
+
+        Vector rows: the first iteration counts each row's non-zeros; if they fit in
+        ``stored_rows_mb`` the second stores them and the rest read them back (the same t_ij,
+        an order of magnitude fewer operations), otherwise every iteration recomputes them."""
+        ev, k = self.events, self.constants
+        if self.config.kernel == "scalar":
+            em = _em_pass[parallel]
+            for _ in range(iterations):
+                yield lambda lam, lam_bg: em(ev, voxels, k, lam, lam_bg, buf)
+            return
+        dense = _dense_pass[parallel]
+        if iterations < 3 or self.config.stored_rows_mb <= 0:
+            for _ in range(iterations):
+                yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, 0, _NO_NNZ,
+                                                _NO_ROWS)  # fmt: skip
+            return
+        nnz = np.zeros(self.data.n, dtype=np.int64)
+        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, COUNT, nnz, _NO_ROWS)
+        total = int(nnz.sum())
+        if total * STORED_BYTES_PER_PAIR > self.config.stored_rows_mb * 1e6:
+            for _ in range(iterations - 1):
+                yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, 0, _NO_NNZ,
+                                                _NO_ROWS)  # fmt: skip
+            return
+        offsets = np.zeros(nnz.size + 1, dtype=np.int64)
+        np.cumsum(nnz, out=offsets[1:])
+        rows = StoredRows(offsets, np.empty(total, np.int32), np.empty(total, np.float32))
+        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, STORE, _NO_NNZ, rows)
+        stored = _stored_pass[parallel]
+        for _ in range(iterations - 2):
+            yield lambda lam, lam_bg: stored(self.beta, rows, lam, lam_bg, buf)
 
     def run(self, isotope: str = "") -> Mlem3dResult:
         cfg = self.config
