@@ -69,3 +69,21 @@ def test_periods_during_an_update_are_skipped_with_a_reason_and_do_not_queue():
     assert _wait(lambda: core.updates == 2 and not runner.busy)
     runner.close()
     assert core.updates == 2
+
+
+def test_each_update_logs_its_duration_and_the_close_summarises_them():
+    core, log = SlowCore(), Log()
+    core.release.set()  # updates return at once
+    runner = MapperRunner(core, None, log)
+    runner.start()
+    for n in (1, 2, 3):
+        core.dirty = True
+        runner.tick()
+        assert _wait(lambda n=n: core.updates == n and not runner.busy)
+        assert _wait(lambda n=n: any(f"update {n} took" in ln for ln in log.lines))
+    lines = [ln for ln in log.lines if " took " in ln]
+    assert "after the previous one" not in lines[0]
+    assert all("after the previous one" in ln and "map unchanged" in ln for ln in lines[1:])
+    said = runner.close()
+    assert "updates: 3 updates" in said and "apart" in said, said
+    assert runner.times.count == 3 and len(runner.times.intervals) == 2

@@ -11,6 +11,7 @@ activities within 30 %, and every process lives to the end. A few minutes: ``-m 
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -39,6 +40,29 @@ PARAMS = {
 }
 
 
+UPDATE_LINE = re.compile(r"update (\d+) took ([\d.]+) s(?:, started ([\d.]+) s after)?")
+
+
+def update_figures(mapper_output: str) -> dict:
+    """The mapper's update durations and start-to-start intervals (the runner logs each)."""
+    took, apart = [], []
+    for m in UPDATE_LINE.finditer(mapper_output):
+        took.append(float(m.group(2)))
+        if m.group(3):
+            apart.append(float(m.group(3)))
+
+    def summary(v: list[float]) -> list[float]:
+        return [round(float(np.median(v)), 2), round(max(v), 2)] if v else []
+
+    return {
+        "updates": len(took),
+        "took_s_median_max": summary(took),
+        "last_5_took_s": [round(t, 2) for t in took[-5:]],
+        "apart_s_median_max": summary(apart),
+        "period_s": PARAMS["radiation_mapper"]["mlem3d_update_period"],
+    }
+
+
 @pytest.mark.timeout(1200)
 def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
     from sensor_msgs.msg import PointCloud2
@@ -61,10 +85,13 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
         assert st.get("strategy") == "multi", st
         assert not mission.dead(), mission.logs()
         assert int(st.get("decisions", "0")) > 0, (st, mission.logs())
+        updates = update_figures(mission.procs["radiation_mapper"].output())
+        print(f"\nmapper updates: {json.dumps(updates)}")
+        assert updates["updates"] > 0, mission.logs()
         if not (ok and st.get("stop_reason") == "converged"):
             pytest.xfail(
                 f"{NOT_CONVERGING} (this run: {st.get('waypoints')} dwells, "
-                f"{st.get('sources')} sources, phase {st.get('phase')})"
+                f"{st.get('sources')} sources, phase {st.get('phase')}, updates {updates})"
             )
         mission.idle(2.0)
         assert not mission.dead(), mission.logs()
@@ -85,6 +112,7 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
                     "errors_m": [round(e, 3) for e in errors],
                     "activity_ratio": [round(r, 3) for r in ratios],
                     "sources_published": len(table),
+                    "mapper_updates": updates,
                 }
             )
         )

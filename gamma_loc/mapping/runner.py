@@ -13,8 +13,10 @@ snapshot holds yet.
 
 from __future__ import annotations
 
+import statistics
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
@@ -29,6 +31,37 @@ class Log(Protocol):  # rclpy's node logger and logging.Logger both fit
     def warning(self, msg: str) -> object: ...
 
     def error(self, msg: str) -> object: ...
+
+
+class UpdateTimes:
+    """How long updates took and how far apart they started (the last ``keep`` of each): the
+    figures that say whether the mapper keeps to its update period."""
+
+    def __init__(self, keep: int = 10_000) -> None:
+        self.count = 0
+        self.durations: deque[float] = deque(maxlen=keep)
+        self.intervals: deque[float] = deque(maxlen=keep)  # start to start
+        self._last_start: float | None = None
+
+    def add(self, start: float, duration: float) -> float | None:
+        """Record one update; returns the time since the previous one started (None: first)."""
+        gap = None if self._last_start is None else start - self._last_start
+        self._last_start = start
+        self.count += 1
+        self.durations.append(duration)
+        if gap is not None:
+            self.intervals.append(gap)
+        return gap
+
+    def line(self) -> str:
+        if not self.count:
+            return "no updates"
+        d = self.durations
+        out = f"{self.count} updates, {statistics.median(d):.2f} s median / {max(d):.2f} s max"
+        if self.intervals:
+            i = self.intervals
+            out += f", {statistics.median(i):.1f} s median / {max(i):.1f} s max apart"
+        return out
 
 
 class MapperRunner:
@@ -49,6 +82,7 @@ class MapperRunner:
         self._stopping = False
         self.busy = False
         self.skipped_periods = 0  # periodic triggers that found an update still running
+        self.times = UpdateTimes()
         self._busy_since = 0.0
         self._thread = threading.Thread(target=self._run, name="mapper-update", daemon=True)
         self.intake = InputQueue(
@@ -141,6 +175,7 @@ class MapperRunner:
                     self.skipped_periods = 0
 
     def update_once(self) -> None:
+        start = time.monotonic()
         if not self.intake.wait_drained(self.drain_wait_s):
             self.log.warning(
                 f"inputs still queued after {self.drain_wait_s:g} s ({self.intake.backlog} "
@@ -151,6 +186,11 @@ class MapperRunner:
         except Exception as err:  # a bad update must not end the mapper
             self.log.error(f"update failed: {type(err).__name__}: {err}")
             return
+        took = time.monotonic() - start
+        gap = self.times.add(start, took)
+        timing = f"update {self.times.count} took {took:.2f} s" + (
+            f", started {gap:.1f} s after the previous one" if gap is not None else ""
+        )
         for line in report.notes:
             self.log.info(line)
         for line in report.warnings:
@@ -158,6 +198,7 @@ class MapperRunner:
         for line in report.errors:
             self.log.error(line)
         if not report.changed:
+            self.log.info(f"{timing}, map unchanged")
             return
         try:
             dt = self.save()
@@ -167,9 +208,9 @@ class MapperRunner:
         try:
             self.publish()
         except Exception as err:  # e.g. shutting down: the publishers' context is gone
-            self.log.error(f"map saved ({dt * 1e3:.1f} ms), not published: {err}")
+            self.log.error(f"{timing}; map saved ({dt * 1e3:.1f} ms), not published: {err}")
             return
-        self.log.info(f"map saved ({dt * 1e3:.1f} ms) and published: {report.summary}")
+        self.log.info(f"{timing}; map saved ({dt * 1e3:.1f} ms) and published: {report.summary}")
 
     # --- shutdown ---
 
@@ -191,5 +232,5 @@ class MapperRunner:
         self.core.close()
         return (
             f"worker {'stopped' if stopped else 'still running'}, final snapshot {saved}, "
-            f"inputs: {self.intake.counts.line()}"
+            f"inputs: {self.intake.counts.line()}, updates: {self.times.line()}"
         )
