@@ -131,3 +131,30 @@ def test_compare_with_a_bad_file_is_one_line_exit_2(tmp_path, content):
     assert str(bad) in res.stderr and res.stderr.strip().count("\n") == 0
     with pytest.raises(CliError, match=r"bad\.json"):
         load_saved(str(bad))
+
+
+def test_merged_trajectory_keeps_the_sensitivity(hits_and_poses):
+    """A stop-and-go trajectory sampled every 0.25 s: runs of samples that stand still (to
+    1e-6 m, with sub-micron jitter) become one sample; S(x) changes by < 1e-5 relative."""
+    from gamma_loc.geometry.trajectory import Trajectory
+    from gamma_loc.mapping.mlem3d.mlem import merged_trajectory, with_merged_trajectory
+
+    parts, poses = hits_and_poses
+    data = data_from_dwells(parts, poses, [40.0] * 5, "Cs-137")
+    rng = np.random.default_rng(4)
+    reps = 160  # 40 s of each dwell at 0.25 s
+    positions = np.repeat(data.trajectory.positions, reps, axis=0)
+    positions += rng.uniform(-4e-7, 4e-7, positions.shape)  # odometry rounding
+    moving = np.linspace(0.0, 1.0, 40)[:, None] * np.array([[0.5, 0.0, 0.0]]) + [1.0, 2.0, 0.5]
+    positions = np.concatenate([positions, moving])
+    rotations = np.concatenate(
+        [np.repeat(data.trajectory.rotations, reps, axis=0), np.repeat(np.eye(3)[None], 40, 0)]
+    )
+    data.trajectory = Trajectory(positions, rotations, np.full(len(positions), 0.25))
+    merged = merged_trajectory(data.trajectory)
+    assert len(merged) == 5 + 40  # each dwell one sample, every moving sample its own
+    assert merged.weights.sum() == pytest.approx(data.trajectory.weights.sum(), rel=1e-12)
+    points = np.random.default_rng(5).uniform(BOUNDS[0], BOUNDS[1], (500, 3))
+    s_all = data.sensitivity(points)
+    s_merged = with_merged_trajectory(data).sensitivity(points)
+    assert np.max(np.abs(s_merged - s_all) / s_all) < 1e-5

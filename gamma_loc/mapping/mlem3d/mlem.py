@@ -26,6 +26,7 @@ result is an adaptive (octree-like) voxel set: fine where the sources are, coars
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from gamma_loc.geometry.trajectory import Trajectory
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.area import MIN_AREA_M2
 from gamma_loc.system_model.data import ListModeData
@@ -462,13 +464,69 @@ class Mlem3dResult:
         return self.activity_bq / self.voxels.size**3
 
 
+MERGE_TOL = 1e-6  # m, and per rotation-matrix entry: see :func:`merged_trajectory`
+
+
+@njit(cache=True)
+def _run_starts(positions, rotations, tol):
+    """Indices where a new run of :func:`merged_trajectory` starts."""
+    n = positions.shape[0]
+    starts = np.empty(n, dtype=np.int64)
+    starts[0] = 0
+    count = 1
+    a = 0
+    for s in range(1, n):
+        far = False
+        for c in range(3):
+            far |= abs(positions[s, c] - positions[a, c]) > tol
+        for c in range(9):
+            far |= abs(rotations[s, c] - rotations[a, c]) > tol
+        if far:
+            starts[count] = s
+            count += 1
+            a = s
+    return starts[:count].copy()
+
+
+def merged_trajectory(tr: Trajectory, tol: float = MERGE_TOL) -> Trajectory:
+    """``tr`` with each run of consecutive samples that lie within ``tol`` of the run's first
+    (position in m, every rotation-matrix entry) as one sample of their summed weight.
+
+    A mission samples its pose every 0.25 s, and a stop-and-go robot stands still for most
+    of them (the mission of the node-graph test: 869 samples, 156 after merging). S(x) is
+    a sum over samples, so the sensitivity costs proportionally less; a sample moved by
+    1e-6 m changes S by ~1e-6 relative at 1 m."""
+    n = len(tr.weights)
+    if n < 2:
+        return tr
+    first = _run_starts(
+        np.ascontiguousarray(tr.positions, dtype=np.float64),
+        np.ascontiguousarray(tr.rotations, dtype=np.float64).reshape(n, 9),
+        float(tol),
+    )
+    if first.size == n:
+        return tr
+    weights = np.add.reduceat(tr.weights, first)
+    return Trajectory(tr.positions[first], tr.rotations[first], weights)
+
+
+def with_merged_trajectory(data: ListModeData) -> ListModeData:
+    """The same data (a shallow copy) with :func:`merged_trajectory`."""
+    merged = merged_trajectory(data.trajectory)
+    if merged is data.trajectory:
+        return data
+    out = copy.copy(data)
+    out.trajectory = merged
+    return out
+
+
 class Mlem3d:
     """3D list-mode MLEM of one window's data; see the module docstring."""
 
     def __init__(
         self, data: ListModeData, bounds: np.ndarray, config: Mlem3dConfig | None = None
     ) -> None:
-        self.data = data
+        self.data = with_merged_trajectory(data)
         self.bounds = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
         self.config = config or Mlem3dConfig()
         s = data.settings
@@ -499,10 +557,17 @@ class Mlem3d:
         )
 
     def _iterate(
-        self, vox: VoxelSet, lam: np.ndarray, lam_bg: float, iterations: int, trace: list[float]
+        self,
+        vox: VoxelSet,
+        lam: np.ndarray,
+        lam_bg: float,
+        iterations: int,
+        trace: list[float],
+        sens: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, np.ndarray]:
+        """``iterations`` MLEM iterations on ``vox``; ``sens``: S(c_j) if known already."""
         d = self.data
-        sens = d.sensitivity(vox.centres)
+        sens = d.sensitivity(vox.centres) if sens is None else sens
         sens = np.where(sens > 0, sens, 0.0)
         inv_s = np.where(sens > 0, 1.0 / np.maximum(sens, _TINY), 0.0)
         live = max(d.live_s, 1e-9)
@@ -586,7 +651,7 @@ class Mlem3d:
         lam = np.where(sens0 > 0, 0.5 * d.n / max(float(sens0.sum()), _TINY), 0.0)
         lam_bg = 0.5 * d.n / live
         t0 = time.perf_counter()
-        lam, lam_bg, sens = self._iterate(vox, lam, lam_bg, cfg.coarse_iterations, trace)
+        lam, lam_bg, sens = self._iterate(vox, lam, lam_bg, cfg.coarse_iterations, trace, sens0)
         levels.append(
             {
                 "voxels": len(vox),
@@ -602,8 +667,11 @@ class Mlem3d:
             vox, parent = vox.split(which)
             share = np.where(np.isin(parent, which), 1.0 / 8.0, 1.0)
             lam = lam[parent] * share
+            # S(c_j) of the voxels kept is known: only the children's is new
+            kept = len(vox) - 8 * which.size
+            sens = np.concatenate([sens[parent[:kept]], d.sensitivity(vox.centres[kept:])])
             t0 = time.perf_counter()
-            lam, lam_bg, sens = self._iterate(vox, lam, lam_bg, cfg.fine_iterations, trace)
+            lam, lam_bg, sens = self._iterate(vox, lam, lam_bg, cfg.fine_iterations, trace, sens)
             levels.append(
                 {
                     "voxels": len(vox),
