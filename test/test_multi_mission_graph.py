@@ -28,12 +28,10 @@ SCENARIO = {
     "robot": {"start": [1.0, 1.0, 1.0], "speed": 0.5, "planar": False},
     "camera_mount": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
 }
-# Known, open: with the sim-camera seed used here the mlem3d fit grows satellite "sources" beside
-# the 2000 uCi one (5-6 fitted), its updates slow to 60-130 s at 17k cones on 2 loaded cores,
-# and the planner chases them to the 15 min limit; the same graph via 'gamma-loc up --sim'
-# (seed 1) converged in 197 s with errors of 2.6 and 1.5 cm. Not converging is an xfail; a
-# crash, a dead node or a planner that never decides fails the test.
-NOT_CONVERGING = "known: satellite sources beside the strong one keep the mission going"
+# Issue 15 had this as an xfail: the mlem3d fit grew satellite "sources" beside the 2000 uCi
+# one and its updates slowed to 60-130 s at 17k cones, so the planner chased them to the time
+# limit. With both cores at work and stored rows (issue 18) it converged in 3 of 3 runs at load
+# 13-20 (170-295 s, errors 0.5-9.4 cm, docs/performance.md): not converging now fails.
 PARAMS = {
     "radiation_mapper": {"mode": "mlem3d", "mlem3d_update_period": 5.0},
     "fim_planner": {"strategy": "multi", "standoff": 1.0, "map_wait": 30.0, "time_limit": 1800.0},
@@ -88,11 +86,11 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
         updates = update_figures(mission.procs["radiation_mapper"].output())
         print(f"\nmapper updates: {json.dumps(updates)}")
         assert updates["updates"] > 0, mission.logs()
-        if not (ok and st.get("stop_reason") == "converged"):
-            pytest.xfail(
-                f"{NOT_CONVERGING} (this run: {st.get('waypoints')} dwells, "
-                f"{st.get('sources')} sources, phase {st.get('phase')}, updates {updates})"
-            )
+        assert ok and st.get("stop_reason") == "converged", (
+            f"not converged: {st.get('waypoints')} dwells, {st.get('sources')} sources, "
+            f"phase {st.get('phase')}, stop {st.get('stop_reason')}, updates {updates}",
+            mission.logs(),
+        )
         mission.idle(2.0)
         assert not mission.dead(), mission.logs()
         table = tables[-1]

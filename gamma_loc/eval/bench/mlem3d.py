@@ -4,7 +4,9 @@
 every event over every voxel, rows computed on the fly) on a 1 m^3 box of 2.5 cm voxels seen
 from three poses 1-2 m away. ``mlem3d_update_{10k,30k,100k,300k}_events``: the MLEM stage of an
 online mapper update (the mapper's subsample to ``max_mlem_events``, coarse-to-fine reconstruct,
-peaks) in a 5 x 4 x 2.5 m room at 0.5 m, three refinements.
+peaks) in a 5 x 4 x 2.5 m room at 0.5 m, three refinements, with the mapper's defaults: both
+cores, each level's rows stored from its second iteration on (``Mlem3dConfig.stored_rows_mb``).
+Each update is a cold reconstruction (no warm start from a previous update's image).
 
 Data: one Monte Carlo pool (a 1 mCi Cs-137 source, fixed seeds), built once per process outside
 the timings; a benchmark of N events draws N of the pool's events with replacement (a mission's
@@ -147,7 +149,9 @@ def _update_bench(n: int):
             target=UPDATE_TARGET_S if n == 100_000 else None,
             note=(
                 f"{n} events, MLEM on {used} (max_mlem_events), room 5x4x2.5 m from 0.5 m, 3 "
-                f"refinements, {cpu:.2f} CPU-s per update; reference: scalar rows on "
+                f"refinements, cold start, rows stored up to {ours_cfg.stored_rows_mb:g} MB, "
+                f"{numba.get_num_threads()} numba threads, {cpu:.2f} CPU-s per update; "
+                f"reference: scalar rows on "
                 f"{n_ref} events, scaled x{used / n_ref:.1f}; {_load()}"
             ),
         )
