@@ -70,6 +70,34 @@ def test_vector_rows_reconstruct_the_scalar_image(hits_and_poses, klein_nishina)
     assert np.allclose(ours.log_likelihood, trace, rtol=1e-6, atol=1e-6 * np.abs(trace).max())
 
 
+@pytest.mark.parametrize(("parallel", "stored_mb"), [(False, 512.0), (True, 512.0), (True, 1e-6)])
+def test_stored_rows_and_two_threads_reconstruct_todays_image(
+    hits_and_poses, monkeypatch, parallel, stored_mb
+):
+    """Rows stored from a level's second iteration on (or, over the budget, recomputed), on one
+    thread or on every thread, give the image of the recomputed rows on one thread (the
+    reconstruction before the stored rows). The parallel path once lost its chunks' scalar sums
+    (background and log-likelihood came out 0): this is the test that catches it."""
+    from gamma_loc.mapping.mlem3d import mlem
+
+    parts, poses = hits_and_poses
+    data = data_from_dwells(parts, poses, [40.0] * 5, "Cs-137")
+    monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 10**15)
+    ref = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=0.0))
+    if parallel:
+        assert mlem.numba.get_num_threads() > 1, "the parallel path needs two numba threads"
+        monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 0)
+    ours = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=stored_mb))
+    assert np.array_equal(ours.voxels.centres, ref.voxels.centres)
+    a, b = ours.activity_bq, ref.activity_bq
+    held = b > 1e-4 * b.max()
+    assert held.sum() > 100
+    assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
+    assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
+    assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-6)
+    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-9)
+
+
 def test_kernel_name_is_checked():
     with pytest.raises(ValueError, match="kernel"):
         Mlem3dConfig(kernel="gpu")
@@ -103,3 +131,30 @@ def test_compare_with_a_bad_file_is_one_line_exit_2(tmp_path, content):
     assert str(bad) in res.stderr and res.stderr.strip().count("\n") == 0
     with pytest.raises(CliError, match=r"bad\.json"):
         load_saved(str(bad))
+
+
+def test_merged_trajectory_keeps_the_sensitivity(hits_and_poses):
+    """A stop-and-go trajectory sampled every 0.25 s: runs of samples that stand still (to
+    1e-6 m, with sub-micron jitter) become one sample; S(x) changes by < 1e-5 relative."""
+    from gamma_loc.geometry.trajectory import Trajectory
+    from gamma_loc.mapping.mlem3d.mlem import merged_trajectory, with_merged_trajectory
+
+    parts, poses = hits_and_poses
+    data = data_from_dwells(parts, poses, [40.0] * 5, "Cs-137")
+    rng = np.random.default_rng(4)
+    reps = 160  # 40 s of each dwell at 0.25 s
+    positions = np.repeat(data.trajectory.positions, reps, axis=0)
+    positions += rng.uniform(-4e-7, 4e-7, positions.shape)  # odometry rounding
+    moving = np.linspace(0.0, 1.0, 40)[:, None] * np.array([[0.5, 0.0, 0.0]]) + [1.0, 2.0, 0.5]
+    positions = np.concatenate([positions, moving])
+    rotations = np.concatenate(
+        [np.repeat(data.trajectory.rotations, reps, axis=0), np.repeat(np.eye(3)[None], 40, 0)]
+    )
+    data.trajectory = Trajectory(positions, rotations, np.full(len(positions), 0.25))
+    merged = merged_trajectory(data.trajectory)
+    assert len(merged) == 5 + 40  # each dwell one sample, every moving sample its own
+    assert merged.weights.sum() == pytest.approx(data.trajectory.weights.sum(), rel=1e-12)
+    points = np.random.default_rng(5).uniform(BOUNDS[0], BOUNDS[1], (500, 3))
+    s_all = data.sensitivity(points)
+    s_merged = with_merged_trajectory(data).sensitivity(points)
+    assert np.max(np.abs(s_merged - s_all) / s_all) < 1e-5
