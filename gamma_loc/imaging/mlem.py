@@ -30,6 +30,7 @@ from gamma_loc.imaging.cones import ConeSet
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
 from gamma_loc.imaging.simd import LANES, axpy8, mul8
 from gamma_loc.imaging.sky_grid import SkyGrid
+from gamma_loc.jit import serial_and_parallel
 
 # Below this forward projection an event has no support in the current image (guard for 1/f).
 TINY = 1e-30
@@ -588,10 +589,7 @@ def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, c
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
-_fill_exact = {
-    True: njit(cache=True, nogil=True, parallel=True)(_fill_exact_py),
-    False: njit(cache=True, nogil=True)(_fill_exact_py),
-}
+_fill_exact = serial_and_parallel(_fill_exact_py, nogil=True)
 
 
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
@@ -617,14 +615,8 @@ def _fill_all_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos
                       scale)  # fmt: skip
 
 
-_count_all = {
-    True: njit(cache=True, nogil=True, parallel=True)(_count_all_py),
-    False: njit(cache=True, nogil=True)(_count_all_py),
-}
-_fill_all = {
-    True: njit(cache=True, nogil=True, parallel=True)(_fill_all_py),
-    False: njit(cache=True, nogil=True)(_fill_all_py),
-}
+_count_all = serial_and_parallel(_count_all_py, nogil=True)
+_fill_all = serial_and_parallel(_fill_all_py, nogil=True)
 PARALLEL_MIN_CONES = 1000
 # scratch for the count pass's runs: RUNS_PER_ROW x rows per event (the benchmark's cones have
 # at most 258 on 90 rows, ~105 on average; an event with more is found again in the fill)
@@ -778,12 +770,9 @@ def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch
 
 
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
-_em_pass_parallel = njit(cache=True, nogil=True, fastmath=True, parallel=True)(_em_pass_py)
-_em_pass_serial = njit(cache=True, nogil=True, fastmath=True)(_em_pass_py)
-_em_pass_float = {
-    True: njit(cache=True, nogil=True, fastmath=True, parallel=True)(_em_pass_float_py),
-    False: njit(cache=True, nogil=True, fastmath=True)(_em_pass_float_py),
-}
+# (serial_and_parallel: two plain builds of one function would share one numba cache entry.)
+_em_pass = serial_and_parallel(_em_pass_py, nogil=True, fastmath=True)
+_em_pass_float = serial_and_parallel(_em_pass_float_py, nogil=True, fastmath=True)
 PARALLEL_MIN_NNZ = 4_000_000
 CHUNKS_PER_THREAD = 4
 DYNAMIC_CHUNKS = True
@@ -874,7 +863,7 @@ def mlem(
             _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, vals, bounds, back,
                                      scratch_len)  # fmt: skip
     else:
-        em_pass = _em_pass_parallel if parallel else _em_pass_serial
+        em_pass = _em_pass[parallel]
     chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1
     bounds = _chunk_bounds(row_nnz, chunks)
     back = np.zeros((bounds.size - 1, npix + PAD), dtype=np.float32)

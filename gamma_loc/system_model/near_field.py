@@ -38,13 +38,13 @@ take grouped arrays (:class:`EventArrays`, :class:`PoseSamples`) and the model's
 from __future__ import annotations
 
 import math
-import types
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
+from gamma_loc.jit import serial_and_parallel
 from gamma_loc.system_model.area import area_slope, camera_area
 from gamma_loc.system_model.response import ResponseModel
 from gamma_loc.system_model.settings import ModelSettings
@@ -294,30 +294,9 @@ def _trajectory_sensitivity(poses, points, model, want_grad, out, grad_out):
             grad_out[k, 2] = gz
 
 
-def serial_and_parallel(kernel, **options) -> dict:
-    """``{True: parallel, False: serial}`` numba builds of a kernel that loops with prange
-    (waking the second thread costs milliseconds on a busy machine: small problems run
-    serially).
-
-    The parallel build is of a copy of the function under another ``__qualname__``: numba's
-    cache file is named after the qualified name and its index key holds the signature but
-    not ``parallel``, so two builds of one function shared one cache entry and, from the
-    second process on, the "parallel" build ran the serial code (one core busy)."""
-    twin = types.FunctionType(
-        kernel.__code__, kernel.__globals__, kernel.__name__, kernel.__defaults__,
-        kernel.__closure__,
-    )  # fmt: skip
-    twin.__qualname__ = kernel.__qualname__ + "_parallel"
-    twin.__doc__ = kernel.__doc__
-    return {
-        True: njit(cache=True, fastmath=True, parallel=True, **options)(twin),
-        False: njit(cache=True, fastmath=True, parallel=False, **options)(kernel),
-    }
-
-
 PARALLEL_MIN_PAIRS = 200_000
-_epv = serial_and_parallel(_event_point_values)
-_ts = serial_and_parallel(_trajectory_sensitivity)
+_epv = serial_and_parallel(_event_point_values, fastmath=True)
+_ts = serial_and_parallel(_trajectory_sensitivity, fastmath=True)
 
 
 def _points(points: np.ndarray) -> np.ndarray:

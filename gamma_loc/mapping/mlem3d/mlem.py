@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit, prange
 
 from gamma_loc.geometry.trajectory import Trajectory
+from gamma_loc.jit import serial_and_parallel
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.system_model.area import MIN_AREA_M2
 from gamma_loc.system_model.data import ListModeData
@@ -46,7 +47,6 @@ from gamma_loc.system_model.near_field import (
     kernel_table,
     klein_nishina_ratio,
     point_geometry,
-    serial_and_parallel,
 )
 
 _TINY = 1e-300
@@ -174,7 +174,7 @@ def _em_pass_py(ev, vox, k, lam, lam_bg, buf):
         _em_chunk(c, ev, vox, k, lam, lam_bg, buf)
 
 
-_em_pass = serial_and_parallel(_em_pass_py, nogil=True)
+_em_pass = serial_and_parallel(_em_pass_py, nogil=True, fastmath=True)
 PARALLEL_MIN_PAIRS = 2_000_000
 
 
@@ -341,7 +341,7 @@ def _dense_pass_py(ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
         _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows)
 
 
-_dense_pass = serial_and_parallel(_dense_pass_py, nogil=True, error_model="numpy")
+_dense_pass = serial_and_parallel(_dense_pass_py, nogil=True, fastmath=True, error_model="numpy")
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -373,7 +373,7 @@ def _stored_pass_py(beta, rows, lam, lam_bg, buf):
         _stored_chunk(c, beta, rows, lam, lam_bg, buf)
 
 
-_stored_pass = serial_and_parallel(_stored_pass_py, nogil=True, error_model="numpy")
+_stored_pass = serial_and_parallel(_stored_pass_py, nogil=True, fastmath=True, error_model="numpy")
 _NO_ROWS = StoredRows(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32))
 _NO_NNZ = np.zeros(0, np.int64)
 STORED_BYTES_PER_PAIR = 8  # int32 index + float32 value
