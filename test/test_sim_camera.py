@@ -188,3 +188,144 @@ def test_two_interaction_photopeak_rate_is_in_the_literature_range():
     _, n = event_slices(hits)
     rate = np.count_nonzero((np.abs(e - CS) < 12) & (n == 2)) / 300.0
     assert 3.0 <= rate <= 7.0, rate
+
+
+# --- the sim-camera process following late odometry ---------------------------------------------
+
+LATE_ODOM_SCENARIO = """\
+bounds: [[0.0, 0.0, 0.0], [6.0, 6.0, 3.0]]
+sources:
+  - {isotope: Cs-137, activity_uCi: 400.0, position: [2.0, 1.0, 1.0]}
+background_cps: 5.0
+robot: {start: [1.0, 1.0, 0.0], speed: 0.5, planar: true}
+camera_mount: [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]
+"""
+
+
+@pytest.mark.ros
+def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(
+    ros_node, tmp_path
+):
+    """A robot near the source that moves far away at ``t_switch``, its odometry arriving 3 s
+    of sim time after its stamps (a loaded graph at 10x lags like that): the served events of
+    the 3 s after the switch must come from the far pose, not from the newest odometry the
+    camera has (still the near one)."""
+    import socket
+
+    from nav_msgs.msg import Odometry
+    from ros_harness import ConsoleProcess, spin_until
+    from rosgraph_msgs.msg import Clock
+
+    from gamma_loc.polaris.recording import load_hits
+    from msg_adapters.stamps import from_sec
+    from msg_adapters.transforms import matrix_to_odometry
+
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(LATE_ODOM_SCENARIO)
+    served_path = tmp_path / "served.plm"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:  # a port nobody reads
+        sink.bind(("127.0.0.1", 0))
+        port = sink.getsockname()[1]
+        lag, t0 = 3.0, 1000.0
+        near, far = make_pose([1.5, 1.0, 0.5]), make_pose([5.5, 5.5, 0.5])
+        state = {"t": t0, "switch": np.inf, "run": False}
+        clock_pub = ros_node.create_publisher(Clock, "/clock", 10)
+        odom_pub = ros_node.create_publisher(Odometry, "/odom", 50)
+
+        def tick():
+            if state["run"]:
+                state["t"] += 0.05 * 5.0  # /clock at 5x real time, 20 Hz
+            clock_pub.publish(Clock(clock=from_sec(state["t"])))
+            stamp = state["t"] - lag  # this odometry arrives `lag` after its stamp
+            pose = far if stamp >= state["switch"] else near
+            odom_pub.publish(matrix_to_odometry(pose, stamp=from_sec(stamp)))
+
+        ros_node.create_timer(0.05, tick)
+        args = ["sim-camera", "--scenario", str(scenario), "--use-sim-time"]
+        args += ["--udp", f"127.0.0.1:{port}", "--duration", "16"]
+        args += ["--record-served", str(served_path)]
+        with ConsoleProcess("gamma-loc", args) as sim:
+            # Time starts once the camera serves (its Monte Carlo warm): seconds on each side.
+            assert spin_until(ros_node, lambda: "serving" in sim.output(), 300), sim.output()
+            state["run"] = True
+            t_switch = state["switch"] = state["t"] + 8.0
+            assert spin_until(ros_node, lambda: not sim.alive(), 300), sim.output()
+            output = sim.output()
+    served, _ = load_hits(served_path)
+    starts, _ = event_slices(served)
+    ev_t = served["t"][starts]
+    assert ev_t.size and ev_t.max() > t_switch + 3.0, (ev_t.max() - t_switch, output)
+    rate_near = np.count_nonzero((ev_t > t_switch - 5) & (ev_t < t_switch - 1)) / 4.0
+    rate_after = np.count_nonzero((ev_t > t_switch + 0.5) & (ev_t < t_switch + 2.5)) / 2.0
+    # near: ~0.5 m from the source, far: ~5.7 m (about 100x fewer events)
+    assert rate_near > 10 * max(rate_after, 1.0), (rate_near, rate_after, output)
+    assert "held for odometry up to" in output, output
+
+
+class _ListSink:
+    def __init__(self) -> None:
+        self.batches: list[np.ndarray] = []
+
+    def ready(self) -> bool:
+        return True
+
+    def send(self, data: bytes, hits: np.ndarray) -> bool:
+        self.batches.append(hits)
+        return True
+
+
+def test_camera_server_serves_an_interval_once_the_pose_covers_it():
+    """The server ends each served interval at the pose's end, serves the rest when the pose
+    arrives, and serves past a pose stuck for ``pose_wait_s`` of wall time (at the last pose)."""
+    import time
+
+    from gamma_loc.listmode import HIT_DTYPE
+    from gamma_loc.polaris.server import CameraServer
+
+    asked: list[tuple[float, float]] = []
+
+    def source(t0: float, t1: float) -> np.ndarray:
+        asked.append((t0, t1))
+        return np.zeros(0, HIT_DTYPE)
+
+    clock = {"t": 100.0}
+    pose = {"t": None}
+
+    class Clock:
+        def now(self):
+            return clock["t"]
+
+    server = CameraServer(
+        source, _ListSink(), Clock(), pose_ready=lambda: pose["t"], pose_wait_s=3600.0
+    )
+    server.step()  # the first look only starts the clock
+    clock["t"], pose["t"] = 102.0, 101.0
+    server.step()
+    assert asked == [(100.0, 101.0)]  # up to the pose, the rest held
+    clock["t"] = 103.0
+    server.step()
+    assert asked == [(100.0, 101.0)]  # no new pose: nothing
+    pose["t"] = 104.0
+    server.step()
+    assert asked[-1] == (101.0, 103.0) and server.held_s == pytest.approx(2.0)
+    assert server.beyond_pose_s == 0.0
+    # The pose stops (odometry gone): after pose_wait_s the interval ends at the clock.
+    clock["t"] = 106.0
+    server.step()
+    assert asked[-1] == (103.0, 104.0)
+    server.step()
+    assert len(asked) == 3  # held within pose_wait_s
+    server.pose_wait_s = 0.05
+    deadline = time.monotonic() + 60.0
+    while len(asked) == 3 and time.monotonic() < deadline:
+        server.step()
+        time.sleep(0.01)
+    assert asked[-1] == (104.0, 106.0)
+    assert server.beyond_pose_s == pytest.approx(2.0)  # 104 -> 106 at the last pose
+    # Odometry back: held again where it ends; a clock leap skips, a held interval does not.
+    clock["t"], pose["t"] = 107.0, 106.5
+    server.step()
+    assert asked[-1] == (106.0, 106.5)
+    clock["t"], pose["t"] = 120.0, 121.0
+    server.step()
+    assert asked[-1] == (115.0, 120.0) and server.skipped_s == pytest.approx(8.5)

@@ -2,13 +2,17 @@
 
     gamma-loc sim-camera --scenario F (--tcp PORT | --udp HOST:PORT | --serial DEV|pty)
                          [--pose x,y,z[,roll,pitch,yaw]] [--time-scale X] [--use-sim-time]
-                         [--seed N] [--duration S] [--record-served FILE.plm]
+                         [--seed N] [--duration S] [--record-served FILE.plm] [--pose-wait S]
 
 Events come from the scenario's Monte Carlo camera (``gamma_loc.sim``). The camera pose is fixed
 by ``--pose`` (``T_map_camera``), or follows ``/odom`` composed with the scenario's
-``camera_mount`` (until the first odometry arrives: the robot's start). With ``--use-sim-time``
-the camera clock is the ROS clock on ``/clock``: for each elapsed interval of it, the events of
-that interval at the pose of that time are served, and camera ticks are that clock's time.
+``camera_mount`` (until the first odometry arrives: the robot's start). Following odometry, an
+interval is served once odometry stamped at or after its end has arrived, so that photons are
+simulated where the robot was then, however late ``/odom`` comes; if odometry stops advancing
+for ``--pose-wait`` s (wall), the camera serves at the last pose and logs it. With
+``--use-sim-time`` the camera clock is the ROS clock on ``/clock``: for each elapsed interval of
+it, the events of that interval at the pose of that time are served, and camera ticks are that
+clock's time.
 """
 
 from __future__ import annotations
@@ -81,6 +85,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record-served", metavar="FILE", help="append served bytes (.plm)")
     parser.add_argument("--period", type=_positive, default=0.05, help="serve every S s (wall)")
     parser.add_argument("--sync-period", type=_positive, default=1.0, help="sync pulse period")
+    parser.add_argument(
+        "--pose-wait",
+        type=_positive,
+        default=5.0,
+        help="following odometry: wall s to wait for the pose covering an interval",
+    )
 
 
 def _load(path: str):
@@ -123,12 +133,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         sim_clock = args.use_sim_time
         clock = srv.ExternalClock(ros.now) if sim_clock else srv.WallClock(args.time_scale)
+        pose_ready = None
         if args.pose is not None:
             pose = args.pose
         else:
             # Camera time -> ROS time (equal on sim time), then the odometry pose then.
             def pose(t_camera: float) -> np.ndarray:
                 return ros.camera_pose(t_camera + ros.now() - (clock.now() or 0.0))
+
+            # The camera rides on the robot: an interval is served once odometry covers it.
+            def pose_ready() -> float | None:
+                newest = ros.newest_pose()
+                return None if newest is None else newest - ros.now() + (clock.now() or 0.0)
 
         # Warm the Monte Carlo (numba JIT, cache load, background calibration) before the
         # clock matters, so that the first served interval is not seconds late.
@@ -141,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
             period_s=args.period,
             served_path=args.record_served,
             sync_period_s=args.sync_period,
+            pose_ready=pose_ready,
+            pose_wait_s=args.pose_wait,
         )
         if control is not None:
             control.on_command = server.on_command
@@ -170,7 +188,9 @@ def run(args: argparse.Namespace) -> int:
                 control.close()
         print(
             f"served {server.served_events} events, {server.served_hits} hits "
-            f"({server.unserved_events} events not served: nobody listening)",
+            f"({server.unserved_events} events not served: nobody listening); "
+            f"held for odometry up to {server.held_s:.3f} s, "
+            f"{server.beyond_pose_s:.3f} s served past it",
             file=sys.stderr,
             flush=True,
         )
@@ -237,6 +257,11 @@ class _RosSide:
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def newest_pose(self) -> float | None:
+        """ROS time of the newest odometry pose (None before the first)."""
+        with self._lock:
+            return self.history.newest
 
     def camera_pose(self, t_ros: float) -> np.ndarray:
         with self._lock:

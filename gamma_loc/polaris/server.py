@@ -16,6 +16,12 @@ real unit's. Sinks:
 toggle sync records, one per ``sync_period_s`` of camera time; ``ResetIndex`` restarts
 their index).
 
+A camera on a robot must be simulated where the robot was: with ``pose_ready`` (the camera time
+up to which the source knows its pose, e.g. the newest odometry) the server serves only up to
+that time and holds the rest back until the pose covering it has arrived. The hold is bounded:
+once the pose has not advanced for ``pose_wait_s`` of wall time (odometry stopped), the interval
+is served at the last pose and the server logs why (counted in ``beyond_pose_s``).
+
 Events of an interval nobody receives (no TCP client, no serial reader) are not *served*; only
 served events are counted and written to the optional ``served_path`` recording, which is what
 end-to-end tests compare the driver's output against.
@@ -342,8 +348,11 @@ class CameraServer:
         max_interval_s: float = 5.0,
         served_path: str | Path | None = None,
         sync_period_s: float = 1.0,
+        pose_ready: Callable[[], float | None] | None = None,
+        pose_wait_s: float = 5.0,
     ) -> None:
         self.source, self.sink = source, sink
+        self.pose_ready, self.pose_wait_s = pose_ready, pose_wait_s
         self.sync_period_s = sync_period_s
         self.clock = clock or WallClock()
         self.period_s, self.max_interval_s = period_s, max_interval_s
@@ -354,6 +363,10 @@ class CameraServer:
         self.served_events = 0
         self.unserved_events = 0
         self.skipped_s = 0.0  # camera time jumped over (clock leaps beyond max_interval_s)
+        self.held_s = 0.0  # largest lag of the served end behind the clock (waiting for poses)
+        self.beyond_pose_s = 0.0  # camera time served past the pose, after pose_wait_s
+        self._seen: float | None = None  # the last clock reading
+        self._stall: tuple[float, float] | None = None  # (wall since, pose end) while held
         self._served_file = open(served_path, "wb") if served_path else None  # noqa: SIM115
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -372,23 +385,28 @@ class CameraServer:
         now = self.clock.now()
         if now is None:
             return 0
-        if self._last is None or now < self._last:
-            if self._last is not None:
-                log(f"camera clock went back {self._last - now:.3f} s; restarting from {now:.3f}")
-            self._last = now
+        if self._last is None or self._seen is None or now < self._seen:
+            if self._seen is not None:
+                log(f"camera clock went back {self._seen - now:.3f} s; restarting from {now:.3f}")
+            self._last = self._seen = now
+            self._stall = None
             return 0
-        if now - self._last < 1e-6:
+        if now - self._seen > self.max_interval_s:  # a leap of the clock, not a held interval
+            start = now - self.max_interval_s
+            self.skipped_s += max(0.0, start - self._last)
+            self._last = max(self._last, start)
+        self._seen = now
+        end = self._pose_bound(now) if self.pose_ready is not None else now
+        self.held_s = max(self.held_s, now - end)
+        if end - self._last < 1e-6:
             return 0
-        if now - self._last > self.max_interval_s:
-            self.skipped_s += now - self._last - self.max_interval_s
-            self._last = now - self.max_interval_s
-        t0, self._last = self._last, now
-        hits = self.source(t0, now)
+        t0, self._last = self._last, end
+        hits = self.source(t0, end)
         if hits.dtype != HIT_DTYPE:
             raise TypeError("event source must return HIT_DTYPE hits")
         data = encode_hits(hits) if hits.size else b""
         if self.sync_enabled:
-            data = self._sync_records(t0, now) + data
+            data = self._sync_records(t0, end) + data
         if not data:
             return 0
         n_events = int(event_slices(hits)[0].size)
@@ -401,6 +419,35 @@ class CameraServer:
             self._served_file.write(data)
             self._served_file.flush()
         return int(hits.size)
+
+    def _pose_bound(self, now: float) -> float:
+        """Where the served interval may end: ``now`` once the pose covers it, else the pose's
+        end (the rest waits), else -- the pose stuck for ``pose_wait_s`` of wall time -- ``now``
+        at the last pose, with a log line saying so."""
+        ready = self.pose_ready()
+        if ready is not None and ready >= now:
+            if self._stall is not None and self._stall[0] < 0:
+                log(f"pose resumed at camera time {ready:.3f}")
+            self._stall = None
+            return now
+        covered = -np.inf if ready is None else ready
+        wall = time.monotonic()
+        if self._stall is None or covered > self._stall[1]:
+            if self._stall is not None and self._stall[0] < 0:
+                log(f"pose resumed at camera time {covered:.3f}")
+            self._stall = (wall, covered)  # the pose advanced: the wait starts again
+        since, _ = self._stall
+        if since >= 0 and wall - since <= self.pose_wait_s:
+            return min(now, max(self._last, covered))
+        if since >= 0:  # first time past the deadline in this stall
+            what = "no pose yet" if ready is None else f"no pose after camera time {ready:.3f}"
+            log(
+                f"{what} for {self.pose_wait_s:g} s (wall): serving up to the clock at the "
+                "last pose until the pose comes back"
+            )
+            self._stall = (-1.0, covered)
+        self.beyond_pose_s += now - max(self._last, covered)
+        return now
 
     def _sync_records(self, t0: float, t1: float) -> bytes:
         """One sync record per ``sync_period_s`` of camera time while sync pulses are on."""
@@ -457,6 +504,11 @@ class PoseHistory:
         while len(self._t) > 2 and self._t[0] < t - self.keep_s:
             self._t.pop(0)
             self._poses.pop(0)
+
+    @property
+    def newest(self) -> float | None:
+        """The time of the newest pose (None before the first)."""
+        return self._t[-1] if self._t else None
 
     def pose_at(self, t: float) -> np.ndarray | None:
         from gamma_loc.geometry import interpolate_pose
