@@ -45,6 +45,10 @@ SUCCESS_ERROR_M = 0.10
 SIM_T0 = 10.0  # s: simulated time starts here (0 reads as "no time yet" to some code)
 CLOCK_PERIOD_S = 0.01  # wall seconds between /clock messages
 GATE_TIMEOUT_S = 20.0  # wall: the clock never holds longer than this for the planner
+# sim s the simulated camera may fall behind the clock: it waits for the odometry of an interval,
+# and the driver re-anchors its tick -> ROS offset on a stream later than its resync threshold
+# (2 s), which would misdate events by the lag. Below the imager's settle_time (1 s).
+CAMERA_LAG_S = 0.5
 NODES = ("camera_driver", "mlem_imager", "radiation_mapper", "fim_planner", "sim_robot")
 OUTPUTS = ("run.mcap", "summary.json", "map.ply", "mission.png", "nodes.log", "params.yaml")
 
@@ -302,15 +306,18 @@ def process_specs(setup: DemoSetup, out: Path, seed: int) -> list[Any]:
 @dataclass
 class ClockGate:
     """When simulated time holds: from a dwell record until the planner's next state message,
-    while that state says it is planning (waiting for the map, deciding), and while a dwell is
-    overdue (the imager's first dwell, say, can take seconds of JIT to image). A dwell ends by
-    ``max_dwell`` at the latest, so a stop with no record by then is overdue. No hold lasts
-    longer than GATE_TIMEOUT_S of wall time."""
+    while that state says it is planning (waiting for the map, deciding), while a dwell is
+    overdue (the imager's first dwell, say, can take seconds of JIT to image), and while the
+    simulated camera is more than CAMERA_LAG_S behind (it serves an interval once the robot's
+    odometry for it has come). A dwell ends by ``max_dwell`` at the latest, so a stop with no
+    record by then is overdue. No hold lasts longer than GATE_TIMEOUT_S of wall time."""
 
     dwell_limit_s: float  # settle_time + max_dwell (+ margin): the longest a dwell can take
     since: float | None = None  # wall time of a dwell record the planner has not answered yet
     states: int = 0  # planner state messages seen by then
     overdue_since: float | None = None
+    camera_since: float | None = None  # wall time the camera fell behind
+    camera_holds: int = 0  # times the clock waited for the camera
 
     def on_dwell_record(self, state_count: int) -> None:
         self.since = time.monotonic()
@@ -333,7 +340,19 @@ class ClockGate:
             self.overdue_since = now
         elif now - self.overdue_since > GATE_TIMEOUT_S:
             overdue = False  # the imager is not answering; let time run
-        return self.since is not None or planning or overdue
+        camera = self._camera_behind(now, mon, sim_s)
+        return self.since is not None or planning or overdue or camera
+
+    def _camera_behind(self, now: float, mon: Monitor, sim_s: float) -> bool:
+        behind = mon.camera_served is not None and sim_s - mon.camera_served > CAMERA_LAG_S
+        if not behind:
+            self.camera_since = None
+        elif self.camera_since is None:
+            self.camera_since = now
+            self.camera_holds += 1
+        elif now - self.camera_since > GATE_TIMEOUT_S:
+            return False  # the camera is not answering; let time run
+        return behind
 
 
 @dataclass
@@ -350,16 +369,20 @@ class Monitor:
     goals: int = 0
     stand_since: float | None = None  # sim time the robot last came to a stop
     records_since_stand: int = 0
+    camera_served: float | None = None  # sim time the simulated camera has served up to
 
     def subscribe(self, node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import PointCloud2
 
+        from gamma_loc.cli.sim_camera import SERVED_TOPIC
         from msg_adapters.qos import latched_qos
 
         latched = latched_qos(1)
+        node.create_subscription(Clock, SERVED_TOPIC, self.on_camera_served, 10)
         node.create_subscription(DiagnosticArray, "/mission/state", self.on_state, latched)
         node.create_subscription(Odometry, "/odom", self.on_odom, 50)
         node.create_subscription(DiagnosticArray, "/gamma_camera/dwell", self.on_dwell, 16)
@@ -386,6 +409,11 @@ class Monitor:
         elif self.stand_since is None:
             self.stand_since = to_sec(msg.header.stamp)
             self.records_since_stand = 0
+
+    def on_camera_served(self, msg) -> None:
+        from msg_adapters.stamps import to_sec
+
+        self.camera_served = to_sec(msg.clock)
 
     def on_dwell(self, _msg) -> None:
         self.dwell_records += 1
@@ -668,6 +696,7 @@ def _finish(args, setup: DemoSetup, run: GraphRun, killed: list[str], wall_s: fl
         "step_mode": setup.node_params["fim_planner"].get("step_mode", "adaptive"),
         "q0_photons_per_s": setup.q0,
         "speed": setup.speed,
+        "camera_holds": run.mon.gate.camera_holds,  # the clock waited for the simulated camera
         "sim_s": run.sim_s,
         "wall_s": wall_s,
         "failure": died,

@@ -12,7 +12,8 @@ simulated where the robot was then, however late ``/odom`` comes; if odometry st
 for ``--pose-wait`` s (wall), the camera serves at the last pose and logs it. With
 ``--use-sim-time`` the camera clock is the ROS clock on ``/clock``: for each elapsed interval of
 it, the events of that interval at the pose of that time are served, and camera ticks are that
-clock's time.
+clock's time, and the camera time served so far is published on ``/sim_camera/served``
+(``rosgraph_msgs/Clock``), so that whoever drives ``/clock`` (``gamma-loc demo``) can wait for it.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from gamma_loc.cli.errors import CliError, InputError
 
 HELP = "simulated Polaris camera serving the wire protocol"
+SERVED_TOPIC = "/sim_camera/served"  # rosgraph_msgs/Clock: camera time served so far (sim time)
 
 
 def _pose_arg(text: str) -> np.ndarray:
@@ -172,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
             while not stop.is_set():
                 if ros is not None:
                     ros.spin_once(0.05)
+                    ros.publish_served(server.served_until)
                 else:
                     stop.wait(0.05)
                 if server._thread is not None and not server._thread.is_alive():
@@ -250,6 +253,11 @@ class _RosSide:
         self._lock = threading.Lock()
         if args.pose is None:  # /odom in any frame TF links to map (msg_adapters.tf)
             self.poses = CameraPoseInput(self.node, args.odom_topic, self._on_pose, t_base_camera)
+        self._served_pub = None
+        if args.use_sim_time:  # how far the stream has got, for a clock that waits for it
+            from rosgraph_msgs.msg import Clock
+
+            self._served_pub = self.node.create_publisher(Clock, SERVED_TOPIC, 1)
 
     def _on_pose(self, t: float, t_map_base: np.ndarray) -> None:
         with self._lock:
@@ -257,6 +265,16 @@ class _RosSide:
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def publish_served(self, t: float | None) -> None:
+        """The camera time served so far on ``SERVED_TOPIC`` (sim time only)."""
+        if self._served_pub is None or t is None:
+            return
+        from rosgraph_msgs.msg import Clock
+
+        from msg_adapters.stamps import from_sec
+
+        self._served_pub.publish(Clock(clock=from_sec(t)))
 
     def newest_pose(self) -> float | None:
         """ROS time of the newest odometry pose (None before the first)."""

@@ -372,6 +372,11 @@ class CameraServer:
         self._thread: threading.Thread | None = None
         self._last: float | None = None
 
+    @property
+    def served_until(self) -> float | None:
+        """Camera time up to which the stream has been served (None before the clock runs)."""
+        return self._last
+
     def on_command(self, cmd: str) -> None:
         if cmd == "Start":
             self.sync_enabled = True
