@@ -80,3 +80,23 @@ def test_demo_refuses_a_bad_scenario_with_one_line(tmp_path):
         ["demo", "--out", tmp_path, "--scenario", "demo_short", "--start", "50,1,1"], timeout=60
     )
     assert res.returncode == 2 and "--start" in res.stderr
+
+
+def test_the_clock_waits_for_a_simulated_camera_that_is_behind():
+    """The sim camera serves an interval once odometry covers it, so it can fall behind: the
+    demo's clock then holds (the driver would otherwise re-date the late stream), but never
+    longer than GATE_TIMEOUT_S of wall time."""
+    from gamma_loc.cli import demo
+
+    gate = demo.ClockGate(dwell_limit_s=61.5)
+    mon = demo.Monitor(gate)
+    assert not gate.holds(0.0, mon, 100.0)  # no camera heard yet: time runs
+    mon.camera_served = 100.0 - demo.CAMERA_LAG_S / 2
+    assert not gate.holds(0.0, mon, 100.0)
+    mon.camera_served = 100.0 - 2 * demo.CAMERA_LAG_S
+    assert gate.holds(1.0, mon, 100.0) and gate.holds(2.0, mon, 100.0)
+    assert not gate.holds(2.0 + demo.GATE_TIMEOUT_S, mon, 100.0)  # stuck camera: time runs
+    mon.camera_served = 100.0  # caught up, then behind again: a new hold
+    assert not gate.holds(30.0, mon, 100.0)
+    mon.camera_served = 99.0
+    assert gate.holds(31.0, mon, 100.0) and gate.camera_holds == 2
