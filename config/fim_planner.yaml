@@ -20,7 +20,7 @@ fim_planner:
     q0: 0.0                      # photons/s on the crystal at 1 m; 0 = estimate from counts
     nominal_dwell: 0.0           # s assumed for the next dwell; 0 = median of past dwells
     bearing_sigma: 0.05          # rad, bearing sigma of one dwell's image
-    stop_rule: spread            # spread (paper) | sigma: the fit's position sigma < stop_sigma
+    stop_rule: sigma             # sigma: the fit's position sigma < stop_sigma | spread (paper)
     stop_sigma: 0.02             # m (rule sigma; docs/planning.md)
     stop_spread: 0.15            # m (rule spread: the paper's stopping rule)
     stop_geometry: 0.15          # m: ... and the dwells' bearing CRLB is below this (0 = off)

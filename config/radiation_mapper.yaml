@@ -3,11 +3,11 @@
 radiation_mapper:
   ros__parameters:
     mode: occupancy                             # occupancy (the paper) | mlem3d (docs/beyond.md)
-    estimator: map                              # map (components) | fit (list-mode ML; docs)
+    estimator: fit                              # fit (list-mode ML; docs) | map (components)
     bounds: [0.0, 0.0, 0.0, 15.0, 15.0, 15.0]   # map box [xmin, ymin, zmin, xmax, ymax, zmax], m
     voxel_size: 0.10                            # m (the paper's 10 cm)
     occupancy_threshold: 0.5                    # Algorithm 1: p >= this is a positive measurement
-    alpha_mode: moving_average                  # counts | moving_average | listing (docs/mapping.md)
+    alpha_mode: counts                          # counts | moving_average | listing (docs/mapping.md)
     source_threshold: 0.5                       # sources: components of m_p >= this
     source_relative_threshold: 0.7              # core: m_p >= this x the component's peak
     min_source_voxels: 1

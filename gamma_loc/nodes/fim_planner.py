@@ -81,7 +81,7 @@ PARAMETERS = [
     ParamSpec("nominal_dwell", 0.0, "dwell time assumed for the next waypoint, s (0: median of "
         "past dwells)", range=(0.0, 1e5)),
     ParamSpec("bearing_sigma", 0.05, "bearing sigma of one dwell's image, rad", (1e-4, 1.5)),
-    ParamSpec("stop_rule", "spread", "'sigma': stop when the fit's position sigma is below "
+    ParamSpec("stop_rule", "sigma", "'sigma': stop when the fit's position sigma is below "
         "stop_sigma; 'spread' (the paper's): the table's spread below stop_spread",
         choices=STOP_RULES),
     ParamSpec("stop_sigma", 0.02, "threshold of stop_rule sigma, m", (1e-4, 100)),

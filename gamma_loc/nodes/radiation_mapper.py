@@ -27,7 +27,7 @@ from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.geometry.boxes import bounds_error, boxes_error
 from gamma_loc.mapping.estimate import ESTIMATORS
 from gamma_loc.mapping.factory import MODES, make_mapper
-from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MODE
+from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES
 from gamma_loc.mapping.protocol import SourceSelection
 from gamma_loc.mapping.runner import MapperRunner
 from gamma_loc.nodes.common import (
@@ -64,7 +64,7 @@ PARAMETERS = [
     _ro("voxel_size", 0.10, "voxel edge, m", (0.01, 2.0)),
     _ro("occupancy_threshold", 0.5,
         "Algorithm 1: p >= this is a positive (counts-weighted) measurement", (0.001, 1.0)),
-    _ro("alpha_mode", DEFAULT_ALPHA_MODE,
+    _ro("alpha_mode", "counts",  # with the fit, as measured (docs/results.md, the demo)
         "Algorithm 1 weights: 'moving_average', 'listing' (printed bounds) or 'counts'",
         choices=ALPHA_MODES),
     ParamSpec("source_threshold", 0.5,
@@ -91,7 +91,7 @@ PARAMETERS = [
         "'occupancy' (the paper: Algorithm 1 on the imager's dwell images) or 'mlem3d' (joint 3D "
         "list-mode MLEM of all events + point-source fits with covariances; docs/beyond.md)",
         choices=MODES),
-    _ro("estimator", "map", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
+    _ro("estimator", "fit", "the table: 'fit' (list-mode ML fit of all events seeded by the map; "
         "occupancy then also takes events and odometry) or 'map' (components)",
         choices=ESTIMATORS),
     ParamSpec("fit_obstacles", [0.0] * 0, "occupancy fit: known concrete boxes in the model "
