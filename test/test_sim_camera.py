@@ -203,9 +203,7 @@ camera_mount: [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]
 
 
 @pytest.mark.ros
-def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(
-    ros_node, tmp_path
-):
+def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(ros_node, tmp_path):
     """A robot near the source that moves far away at ``t_switch``, its odometry arriving 3 s
     of sim time after its stamps (a loaded graph at 10x lags like that): the served events of
     the 3 s after the switch must come from the far pose, not from the newest odometry the
