@@ -2,13 +2,18 @@
 
     gamma-loc sim-camera --scenario F (--tcp PORT | --udp HOST:PORT | --serial DEV|pty)
                          [--pose x,y,z[,roll,pitch,yaw]] [--time-scale X] [--use-sim-time]
-                         [--seed N] [--duration S] [--record-served FILE.plm]
+                         [--seed N] [--duration S] [--record-served FILE.plm] [--pose-wait S]
 
 Events come from the scenario's Monte Carlo camera (``gamma_loc.sim``). The camera pose is fixed
 by ``--pose`` (``T_map_camera``), or follows ``/odom`` composed with the scenario's
-``camera_mount`` (until the first odometry arrives: the robot's start). With ``--use-sim-time``
-the camera clock is the ROS clock on ``/clock``: for each elapsed interval of it, the events of
-that interval at the pose of that time are served, and camera ticks are that clock's time.
+``camera_mount`` (until the first odometry arrives: the robot's start). Following odometry, an
+interval is served once odometry stamped at or after its end has arrived, so that photons are
+simulated where the robot was then, however late ``/odom`` comes; if odometry stops advancing
+for ``--pose-wait`` s (wall), the camera serves at the last pose and logs it. With
+``--use-sim-time`` the camera clock is the ROS clock on ``/clock``: for each elapsed interval of
+it, the events of that interval at the pose of that time are served, and camera ticks are that
+clock's time, and the camera time served so far is published on ``/sim_camera/served``
+(``rosgraph_msgs/Clock``), so that whoever drives ``/clock`` (``gamma-loc demo``) can wait for it.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 from gamma_loc.cli.errors import CliError, InputError
 
 HELP = "simulated Polaris camera serving the wire protocol"
+SERVED_TOPIC = "/sim_camera/served"  # rosgraph_msgs/Clock: camera time served so far (sim time)
 
 
 def _pose_arg(text: str) -> np.ndarray:
@@ -81,6 +87,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record-served", metavar="FILE", help="append served bytes (.plm)")
     parser.add_argument("--period", type=_positive, default=0.05, help="serve every S s (wall)")
     parser.add_argument("--sync-period", type=_positive, default=1.0, help="sync pulse period")
+    parser.add_argument(
+        "--pose-wait",
+        type=_positive,
+        default=5.0,
+        help="following odometry: wall s to wait for the pose covering an interval",
+    )
 
 
 def _load(path: str):
@@ -123,12 +135,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         sim_clock = args.use_sim_time
         clock = srv.ExternalClock(ros.now) if sim_clock else srv.WallClock(args.time_scale)
+        pose_ready = None
         if args.pose is not None:
             pose = args.pose
         else:
             # Camera time -> ROS time (equal on sim time), then the odometry pose then.
             def pose(t_camera: float) -> np.ndarray:
                 return ros.camera_pose(t_camera + ros.now() - (clock.now() or 0.0))
+
+            # The camera rides on the robot: an interval is served once odometry covers it.
+            def pose_ready() -> float | None:
+                newest = ros.newest_pose()
+                return None if newest is None else newest - ros.now() + (clock.now() or 0.0)
 
         # Warm the Monte Carlo (numba JIT, cache load, background calibration) before the
         # clock matters, so that the first served interval is not seconds late.
@@ -141,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
             period_s=args.period,
             served_path=args.record_served,
             sync_period_s=args.sync_period,
+            pose_ready=pose_ready,
+            pose_wait_s=args.pose_wait,
         )
         if control is not None:
             control.on_command = server.on_command
@@ -154,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
             while not stop.is_set():
                 if ros is not None:
                     ros.spin_once(0.05)
+                    ros.publish_served(server.served_until)
                 else:
                     stop.wait(0.05)
                 if server._thread is not None and not server._thread.is_alive():
@@ -170,7 +191,9 @@ def run(args: argparse.Namespace) -> int:
                 control.close()
         print(
             f"served {server.served_events} events, {server.served_hits} hits "
-            f"({server.unserved_events} events not served: nobody listening)",
+            f"({server.unserved_events} events not served: nobody listening); "
+            f"held for odometry up to {server.held_s:.3f} s, "
+            f"{server.beyond_pose_s:.3f} s served past it",
             file=sys.stderr,
             flush=True,
         )
@@ -230,6 +253,11 @@ class _RosSide:
         self._lock = threading.Lock()
         if args.pose is None:  # /odom in any frame TF links to map (msg_adapters.tf)
             self.poses = CameraPoseInput(self.node, args.odom_topic, self._on_pose, t_base_camera)
+        self._served_pub = None
+        if args.use_sim_time:  # how far the stream has got, for a clock that waits for it
+            from rosgraph_msgs.msg import Clock
+
+            self._served_pub = self.node.create_publisher(Clock, SERVED_TOPIC, 1)
 
     def _on_pose(self, t: float, t_map_base: np.ndarray) -> None:
         with self._lock:
@@ -237,6 +265,21 @@ class _RosSide:
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def publish_served(self, t: float | None) -> None:
+        """The camera time served so far on ``SERVED_TOPIC`` (sim time only)."""
+        if self._served_pub is None or t is None:
+            return
+        from rosgraph_msgs.msg import Clock
+
+        from msg_adapters.stamps import from_sec
+
+        self._served_pub.publish(Clock(clock=from_sec(t)))
+
+    def newest_pose(self) -> float | None:
+        """ROS time of the newest odometry pose (None before the first)."""
+        with self._lock:
+            return self.history.newest
 
     def camera_pose(self, t_ros: float) -> np.ndarray:
         with self._lock:
