@@ -94,3 +94,16 @@ def test_a_trial_is_reproducible_and_independent_of_the_pool():
     # same start for both modes of a trial, different photons
     assert serial[0]["start"] == serial[1]["start"] != serial[2]["start"]
     assert serial[0]["cones"] != serial[1]["cones"] or serial[0]["dwell_s"] != serial[1]["dwell_s"]
+
+
+def test_the_stand_off_follows_the_estimator_unless_given():
+    from gamma_loc.mapping.estimate import EstimatorSettings
+    from gamma_loc.planning.mission import STANDOFF_FIT_M, STANDOFF_MAP_M
+
+    s = active.ActiveSettings()
+    sc = active.load_active_scenario(s.scenario)
+    assert s.estimator.fits and STANDOFF_FIT_M < STANDOFF_MAP_M and s.stop_sigma_m < 0.02
+    assert active.mission_config(s, sc, "adaptive").standoff_m == STANDOFF_FIT_M
+    on_map = s.with_(estimator=EstimatorSettings(estimator="map"))
+    assert active.mission_config(on_map, sc, "2").standoff_m == STANDOFF_MAP_M
+    assert active.mission_config(s.with_(standoff_m=1.7), sc, "4").standoff_m == 1.7

@@ -104,7 +104,7 @@ def run_active(args: argparse.Namespace, out: Path) -> dict:
         scenario = active.load_active_scenario(args.scenario)
     except (ScenarioError, ValueError) as err:
         raise CliError(str(err)) from None
-    dwell = DwellPolicy()
+    dwell = active.ActiveSettings().dwell
     changes = {
         "min_cones": args.min_cones,
         "min_dwell_s": args.min_dwell,

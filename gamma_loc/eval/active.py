@@ -35,7 +35,7 @@ from gamma_loc.mapping.occupancy.algorithm1 import ALPHA_MODES, DEFAULT_ALPHA_MO
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.factory import PlannerSettings, make_mission
 from gamma_loc.planning.loop import run_mission
-from gamma_loc.planning.mission import MissionConfig
+from gamma_loc.planning.mission import STANDOFF_FIT_M, STOP_SIGMA_M, MissionConfig
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
 from gamma_loc.planning.stop import StopReason
 from gamma_loc.sim.camera import CameraSimulator
@@ -45,6 +45,11 @@ from gamma_loc.sim.scenario import Scenario, find_scenario, load_scenario
 MODES = ("1", "2", "4", "adaptive")
 MODE_INDEX = {m: i for i, m in enumerate(MODES)}
 DEFAULT_SCENARIO = "cube15_cs137_500uci"
+# Dwell until 50 cones and at least 15 s (docs/planning.md "Table II: where the information
+# is"): a far dwell only has to give the approach a bearing (its cones carry r^-2 less position
+# information each, and come r^-2 slower), so 50 cones halve its cost; near the source 15 s
+# gather ~600 cones where 5 s would stop at ~200, one more view's worth per waypoint.
+TABLE2_DWELL = DwellPolicy(min_cones=50, min_dwell_s=15.0)
 
 # The paper's Table II (section III-C), for the side-by-side tables.
 PAPER_TABLE2 = {
@@ -93,17 +98,19 @@ class ActiveSettings:
     seed: int = 0
     voxel_m: float = 0.10  # the paper
     stop_rule: str = "sigma"  # planning.stop.STOP_RULES; "spread" = the paper's
-    stop_sigma_m: float = 0.02  # the "sigma" rule's threshold (the fit's position sigma)
+    stop_sigma_m: float = STOP_SIGMA_M  # the "sigma" rule's threshold (the fit's position sigma)
     stop_spread_m: float = 0.15  # the paper
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)  # "map": the paper
     time_limit_s: float = 1800.0  # the paper: 30 min
     adaptive: AdaptiveStep = field(default_factory=AdaptiveStep)  # eta 0.5/0.15, xi 50, 0.602
-    dwell: DwellPolicy = field(default_factory=DwellPolicy)
+    dwell: DwellPolicy = field(default_factory=lambda: TABLE2_DWELL)
     start_margin_m: float = 0.5  # random starts keep this far from the bounds
     min_start_distance_m: float = 2.0  # and at least this far from the source
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     extraction: ExtractionSettings = field(default_factory=ExtractionSettings)
-    standoff_m: float | None = None  # None: the planner's default
+    # None: the planner's stand-off for the estimator (planning.mission.STANDOFF_FIT_M with the
+    # fit, else MissionConfig's default, the occupancy map's)
+    standoff_m: float | None = None
     # The planner's Q0 (photons/s at 1 m): "counts" = estimated online from the dwell counts
     # (the fim_planner node's default), "camera" = the camera model's incident rate (the paper's
     # "known" Q0), or a number.
@@ -165,7 +172,10 @@ def mission_config(settings: ActiveSettings, scenario: Scenario, mode: str) -> M
     step = settings.adaptive if mode == "adaptive" else FixedStep(float(mode))
     q0 = planner_q0(settings.q0, scenario)
     planar = bool(scenario.robot.planar) if scenario.robot is not None else False
-    extra = {} if settings.standoff_m is None else {"standoff_m": settings.standoff_m}
+    standoff = settings.standoff_m
+    if standoff is None and settings.estimator.fits:
+        standoff = STANDOFF_FIT_M
+    extra = {} if standoff is None else {"standoff_m": standoff}
     return MissionConfig(
         environment=env,
         step=step,

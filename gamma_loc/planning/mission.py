@@ -60,18 +60,31 @@ TARGET_CENTRE = "centre"  # nothing seen yet
 
 _MIN_RAY_ANGLE_RAD = math.radians(5.0)  # peak rays closer than this do not triangulate
 
+# Stand-off by estimator (docs/planning.md "Stand-off"). The occupancy map's estimate breaks up
+# within ~1.5 m (a 10 cm voxel spans ~6 deg at 1 m, the width of a 100-cone peak), so a mission
+# whose estimate is the map keeps 2 m (MissionConfig's default, the fim_planner node's). The
+# list-mode fit reads the cones themselves, and a cone's position information per second of dwell
+# grows as r^-4 (r^-2 more cones, each r^-2 more precise): with the fit as the estimate the
+# campaigns keep 0.75 m (paired Table II studies in docs/planning.md: 2 m -> 1 m saves 1.7 min of
+# dwell and 5.1 m of path, 1 m -> 0.75 m another 0.8 m of path).
+STANDOFF_MAP_M = 2.0
+STANDOFF_FIT_M = 0.75
+# The "sigma" stop's threshold: at 0.018 m the fit's mean error is below 2 cm (Table II) for
+# ~2 s more dwell than at 0.02 m (near dwells are short); docs/planning.md "Stop rule".
+STOP_SIGMA_M = 0.018
+
 
 @dataclass(frozen=True)
 class MissionConfig:
     environment: Environment
     step: FixedStep | AdaptiveStep = field(default_factory=AdaptiveStep)
     planar: bool = False  # ground robot: waypoints stay at the height of the first dwell
-    standoff_m: float = 2.0  # no waypoint closer than this to the estimate (docs/planning.md)
+    standoff_m: float = STANDOFF_MAP_M  # no path closer than this to the estimate (see above)
     q0: float = 0.0  # photons/s incident at 1 m; 0 -> estimated online from the dwell counts
     nominal_dwell_s: float = 0.0  # dt of the next dwell; 0 -> median of past dwells (30 s first)
     sigma_b: float = 0.05  # bearing sigma of a dwell, rad
     stop_rule: str = "sigma"  # "sigma" (the fit's covariance) | "spread" (the paper's rule)
-    stop_sigma_m: float = 0.02  # the "sigma" rule's threshold
+    stop_sigma_m: float = STOP_SIGMA_M  # the "sigma" rule's threshold
     stop_spread_m: float = 0.15  # the "spread" rule's threshold (the paper)
     stop_geometry_m: float = 0.15  # bearing-CRLB guard on "converged" (see Mission.converged)
     time_limit_s: float = 1800.0
