@@ -353,6 +353,43 @@ def markdown_table(summary: dict, paper: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_markdown(records: list[dict], modes: list[str]) -> str:
+    """Adaptive against each fixed step, trial by trial (the trials where both converged)."""
+    ada = {r["trial"]: r for r in records if r["mode"] == "adaptive" and r["success"]}
+    lines = [
+        "| fixed step | trials both converged | adaptive dwelt less in | dwell difference, min "
+        "(± s.e.) | adaptive drove less in | path difference, m (± s.e.) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in (m for m in modes if m != "adaptive"):
+        both = [(ada[r["trial"]], r) for r in records
+                if r["mode"] == m and r["success"] and r["trial"] in ada]  # fmt: skip
+        if len(both) < 2:
+            continue
+        cells = [f"{mode_label(m)}", str(len(both))]
+        for key in ("dwell_min", "distance_m"):
+            d = np.array([a[key] - f[key] for a, f in both])
+            se = float(np.std(d, ddof=1) / math.sqrt(len(d)))
+            cells += [str(int((d < 0).sum())), f"{d.mean():+.2f} ± {se:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def mode_notes(records: list[dict], modes: list[str]) -> str:
+    """One line per mode: stop reasons, error median and max, CPU and wall per trial."""
+    out = []
+    for m in modes:
+        recs = [r for r in records if r["mode"] == m]
+        if not recs:
+            continue
+        s = summarize_mode(recs)
+        errs = [r["error_cm"] for r in recs if r["success"] and r["error_cm"] is not None]
+        err = f"error median {np.median(errs):.2f} cm, max {max(errs):.2f} cm; " if errs else ""
+        out.append(f"- {mode_label(m)}: stop reasons {s['stop_reasons']}; {err}mean CPU per "
+                   f"trial {s['cpu_s_mean']:.1f} s (wall {s['wall_s_mean']:.0f} s)")  # fmt: skip
+    return "\n".join(out) + "\n"
+
+
 def warmup() -> None:
     """Compile / load every numba kernel a trial uses (camera, cones, MLEM, map projection),
     outside any timed trial, on a small world."""

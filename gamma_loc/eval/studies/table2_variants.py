@@ -90,6 +90,18 @@ def load_records(paths: list[str], baseline: str | None = None) -> dict[str, lis
     return {n: [by[n][t] for t in sorted(by[n])] for n in names}
 
 
+def table2_report(path: str) -> str:
+    """``eval active``'s table, its paired comparison and per-mode notes from saved trials (a
+    campaign cut short included: every mode is summarised over the trials it has)."""
+    from gamma_loc.eval import active
+
+    records = [json.loads(line) for line in Path(path).read_text().splitlines() if line]
+    modes = [m for m in active.MODES if any(r["mode"] == m for r in records)]
+    counts = {m: sum(r["mode"] == m for r in records) for m in modes}
+    return (active.markdown_table(active.summarize(records, modes)) + f"\ntrials: {counts}\n\n"
+            + active.mode_notes(records, modes) + "\n" + active.paired_markdown(records, modes))
+
+
 def main(argv: list[str] | None = None) -> int:
     from gamma_loc.eval.active import ActiveSettings, TrialTask, run_trial, warmup
     from gamma_loc.eval.campaign import run_tasks
@@ -104,7 +116,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/table2_variants.jsonl")
     ap.add_argument("--report", nargs="*", help="print the table of saved JSONL files (no runs)")
     ap.add_argument("--baseline", help="with --report: the variant the differences are from")
+    ap.add_argument("--table2", help="print Table II, paired rows and notes of an eval active "
+                    "trials JSONL (table2_trials[.partial].jsonl), no runs")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.table2:
+        print(table2_report(args.table2))
+        return 0
     if args.report:
         print(summary(load_records(args.report, args.baseline)))
         return 0
