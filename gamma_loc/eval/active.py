@@ -3,9 +3,12 @@
 One *trial* is a whole mission in process (paper section III-C): the robot starts at a random
 point of the scenario's bounds, the Monte Carlo camera dwells until it has enough photons for the
 direction, the imager and the map (Algorithm 1) update, the planner (eq. 12-15) picks the next
-waypoint, the robot drives there; until the map's estimate has a spread below ``stop_spread_m``
-or the mission time (dwells and travel) reaches ``time_limit_s``. Success = the mission stopped
-because it converged. Error = distance from the final estimate to the true source.
+waypoint, the robot drives there; until the stop rule holds (``stop_rule`` "sigma": the fit's
+position sigma below ``stop_sigma_m``; "spread": the paper's spread below ``stop_spread_m``) or the
+mission time (dwells and travel) reaches ``time_limit_s``. The defaults (stand-off, dwell policy,
+``stop_sigma_m``) are chosen in docs/planning.md "Table II: where the information is". Success =
+the mission stopped because it converged. Error = distance from the final estimate to the true
+source.
 
 Distance travelled, two conventions (docs/results.md has the evidence): ``distance_m`` is the
 path length the robot drove; ``paper_distance_m`` is the paper's printed figure, which equals
