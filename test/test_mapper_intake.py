@@ -206,3 +206,49 @@ def test_occupancy_core_takes_dwells_while_its_fit_runs(monkeypatch):
         worker.join(DEADLINE_S)
     assert not worker.is_alive()
     assert any("(2 of 2 dwells)" in note for note in reports[0].notes), reports[0]
+
+
+def test_a_record_that_overtakes_its_last_events_waits_for_them():
+    """On a loaded machine the dwell record's callback can run while the dwell's last event
+    batches still wait in their subscription: the update waits for them (outside the map's
+    lock) instead of leaving the dwell out of the fit."""
+    from gamma_loc.mapping.occupancy.core import OccupancyMapper, OccupancySettings
+
+    (_, _, _, hits, dwell), *_ = _stops()
+    starts, _ = event_slices(hits)
+    cut = int(starts[len(starts) // 3])  # a third of the dwell's events came in before its record
+    core = OccupancyMapper(OccupancySettings(bounds=(0, 0, 0, 6, 5, 3)))
+    core.add_events(hits[:cut])
+    core.add_dwell(dwell)
+    reports: list = []
+    worker = threading.Thread(target=lambda: reports.append(core.update()))
+    worker.start()
+    try:
+        assert spin_free_wait(lambda: core.events._waited, DEADLINE_S), "the update never waited"
+        assert _returns_while_held(core.estimates)  # the outputs stay readable meanwhile
+        core.add_events(hits[cut:])  # the rest of the dwell arrives
+    finally:
+        worker.join(DEADLINE_S)
+    assert not worker.is_alive()
+    report = reports[0]
+    assert not any("left out" in w for w in report.warnings), report.warnings
+    assert any("waited" in note and "last events" in note for note in report.notes), report
+    fit = next(note for note in report.notes if note.startswith("fit "))
+    assert f"{dwell.imaged_events} cones (1 of 1 dwells)" in fit, (fit, dwell.imaged_events)
+
+
+def spin_free_wait(condition, deadline_s: float) -> bool:
+    """Poll ``condition()`` (no ROS) until it is true or the deadline passes."""
+    done = threading.Event()
+    end = threading.Event()
+    timer = threading.Timer(deadline_s, end.set)
+    timer.start()
+    try:
+        while not end.is_set():
+            if condition():
+                done.set()
+                break
+            end.wait(0.01)
+    finally:
+        timer.cancel()
+    return done.is_set()

@@ -9,11 +9,18 @@ odometry is involved, so an event can never be lost to a pose that came late, an
 events come in after its record is rebuilt at the next fit (the cones of each dwell are cached
 with the number of hits they were built from). Hits older than ``horizon_s`` before the newest
 data are dropped: a dwell's record comes seconds after its end, not minutes.
+
+A record can also overtake its own last events (two topics, one executor: on a loaded machine
+the record's callback may run while the dwell's last batches still wait in their subscription).
+So before a new dwell is mapped, :meth:`DwellEvents.await_dwell` waits for a short dwell's last
+events while none at or after its end has come in (:data:`COVER_WAIT_S`, once per dwell);
+after that a dwell still short is left out (and said) as before.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +33,10 @@ from gamma_loc.listmode import HIT_DTYPE, concat, event_slices
 from gamma_loc.mapping.estimate import DwellCones
 from gamma_loc.system_model.data import ListModeData
 from gamma_loc.system_model.settings import ModelSettings
+
+# How long (wall s) an update waits, once per dwell, for a short dwell's last events when none at
+# or after its end has arrived yet.
+COVER_WAIT_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,9 @@ class DwellEvents:
         self.windows = {iso: resolve_window(iso, self.imaging) for iso in isotopes}
         self.horizon_s = float(horizon_s)
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified by add_events
+        self._newest_t = -np.inf  # the latest hit time that came in
+        self._waited: set[tuple] = set()  # (label, key) of the dwells waited for once
         self._parts: list[np.ndarray] = []
         self._hits = np.zeros(0, dtype=HIT_DTYPE)
         self._cones: dict[tuple, tuple[int, WorldCones]] = {}  # (label, key) -> (hits, cones)
@@ -67,6 +81,8 @@ class DwellEvents:
         with self._lock:
             self.counters["events"] += int(event_slices(hits)[0].size)
             self._parts.append(hits)
+            self._newest_t = max(self._newest_t, float(hits["t"].max()))
+            self._arrived.notify_all()
 
     def add_pose(self, t: float, t_map_base: np.ndarray) -> None:
         """Not needed: a dwell's record carries its camera pose."""
@@ -112,7 +128,7 @@ class DwellEvents:
         store = DwellCones(label, self.imaging, self.model)
         for k, span in enumerate(spans):
             cones = self.cones(label, span, hits)
-            if len(cones) < min_fraction * span.imaged_events or not len(cones):
+            if len(cones) < max(min_fraction * span.imaged_events, 1):
                 if missing is not None and span.imaged_events > 0:
                     missing.append((k, len(cones), span.imaged_events))
                 continue
@@ -124,6 +140,26 @@ class DwellEvents:
             return None, 0
         return store.data(), used
 
+    def await_dwell(
+        self, label: str, span: DwellSpan, timeout_s: float, min_fraction: float = 0.8
+    ) -> float:
+        """Before a new dwell is mapped: if events come in, its own are short and none at or
+        after its end has come in yet, wait for that (at most ``timeout_s``, once per dwell).
+        Call it outside any lock the event intake or the outputs need. Returns the seconds
+        waited."""
+        if label not in self.labels or span.imaged_events <= 0 or self._newest_t == -np.inf:
+            return 0.0  # (no event at all yet: the events do not come this way, nothing to wait)
+        here = len(self.cones(label, span, self._all_hits()))
+        if here >= max(min_fraction * span.imaged_events, 1):
+            return 0.0
+        t0 = time.monotonic()
+        with self._lock:
+            if (label, span.key) in self._waited or self._newest_t >= span.end:
+                return 0.0
+            self._waited.add((label, span.key))
+            self._arrived.wait_for(lambda: self._newest_t >= span.end, timeout_s)
+        return time.monotonic() - t0
+
     @property
     def held_events(self) -> int:
         """Events held (raw, not yet expired)."""
@@ -134,3 +170,5 @@ class DwellEvents:
         with self._lock:
             self._parts, self._hits = [], np.zeros(0, dtype=HIT_DTYPE)
             self._cones.clear()
+            self._waited.clear()
+            self._newest_t = -np.inf

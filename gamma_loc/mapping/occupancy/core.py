@@ -37,7 +37,7 @@ import numpy as np
 from gamma_loc.atomic_write import temporaries_of
 from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.imaging.dwell import DwellImage
-from gamma_loc.mapping.dwell_events import DwellEvents, DwellSpan
+from gamma_loc.mapping.dwell_events import COVER_WAIT_S, DwellEvents, DwellSpan
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
 from gamma_loc.mapping.mlem3d.online import OnlineMapper3D, OnlineSettings
 from gamma_loc.mapping.occupancy.algorithm1 import DEFAULT_ALPHA_MODE
@@ -185,6 +185,7 @@ class OccupancyMapper:
             self._dropped = 0
         if dropped:
             report.errors.append(f"{dropped} dwell(s) dropped: the queue was full")
+        self._await_events(dwells, report)
         with self._lock:
             generation = self._generation
             for dwell in dwells:
@@ -204,6 +205,23 @@ class OccupancyMapper:
                 self.fitter.reset()
             report.summary = self.summary()
         return report
+
+    def _await_events(self, dwells: list[DwellImage], report: UpdateReport) -> None:
+        """A record may overtake its dwell's last events (another topic): wait for them here,
+        outside the map's lock, so that the intake and the outputs go on meanwhile."""
+        if not isinstance(self.events, DwellEvents):
+            return
+        for dwell in dwells:
+            span = DwellSpan(
+                dwell_key(dwell), float(dwell.start), float(dwell.end), dwell.camera_pose,
+                dwell.imaged_events,
+            )  # fmt: skip
+            waited = self.events.await_dwell(dwell.isotope, span, COVER_WAIT_S)
+            if waited > 0:
+                report.notes.append(
+                    f"dwell {dwell.dwell_id} {dwell.isotope}: waited {waited:.1f} s for its "
+                    "last events"
+                )
 
     def _fit_jobs(self, report: UpdateReport) -> list[tuple[str, ListModeData, np.ndarray, str]]:
         """(window, data, seeds, what was used) of every window with events to fit, seeded by
