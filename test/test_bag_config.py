@@ -57,7 +57,8 @@ def test_map_uses_the_bags_config_with_no_flag(tmp_path):
     assert not problems and not cfg.missing()
     assert cfg.values["camera_mount"] == pytest.approx([0, 0, MOUNT_Z, 0, 0, 0])  # TF wins
     assert cfg.origin["camera_mount"] == "/tf_static base_link -> gamma_camera"
-    res = run_cli(["map", bag, "--json", "--out", tmp_path / "out"], timeout=300)
+    # cold numba caches: ~100 s quiet, 276 s seen at load 8; the test's own limit is 900 s
+    res = run_cli(["map", bag, "--json", "--out", tmp_path / "out"], timeout=840)
     assert res.returncode == 0, res.stderr
     assert "bag config: bounds" in res.stderr and "defaults used" not in res.stderr
     summary = json.loads(res.stdout)
