@@ -63,6 +63,16 @@ def spin_until(
             executor.shutdown()
 
 
+def wait_until(condition: Callable[[], bool], timeout: float = 10.0, step: float = 0.02) -> bool:
+    """Poll ``condition()`` (no ROS) until it is true; False on timeout."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(step)
+    return bool(condition())
+
+
 def script_path(name: str) -> str:
     path = BIN_DIR / name
     if not path.exists():

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers.sim_scenarios import ROOM_CS137_PLANAR
 from ros_harness import ConsoleProcess, spin_until
 from test_polaris_codec import make_hits
 
@@ -20,15 +21,6 @@ from gamma_loc.listmode import event_slices
 from gamma_loc.polaris.recording import load_hits, write_recording
 
 pytestmark = pytest.mark.ros
-
-SCENARIO = """\
-bounds: [[0.0, 0.0, 0.0], [6.0, 6.0, 3.0]]
-sources:
-  - {isotope: Cs-137, activity_uCi: 400.0, position: [2.0, 1.0, 1.0]}
-background_cps: 5.0
-robot: {start: [1.0, 1.0, 0.0], speed: 0.5, planar: true}
-camera_mount: [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]
-"""
 
 
 def free_port() -> int:
@@ -46,7 +38,7 @@ def free_udp_port() -> int:
 @pytest.fixture
 def scenario(tmp_path):
     path = tmp_path / "scenario.yaml"
-    path.write_text(SCENARIO)
+    path.write_text(ROOM_CS137_PLANAR)
     return path
 
 

@@ -112,20 +112,26 @@ def test_bad_fit_settings_are_refused():
         FitConfig(max_sources=0)
 
 
-def test_a_known_scene_removes_the_attenuation_bias():
-    """A lead brick hides the source from half of the dwells: the attenuation-free model reads
-    that as a weaker or displaced source, the model with the known brick does not."""
+def _behind_a_lead_brick():
+    """(source, brick, data, poses): 150 uCi Cs-137 that a 10 cm lead brick (0.3 % at
+    662 keV) hides from some of five dwells (MC seed 12)."""
     from gamma_loc.sim.world import Box
 
     src = np.array([2.5, 3.3, 1.0])
-    brick = Box([1.2, 2.6, 0.5], [2.3, 2.7, 1.6], "lead")  # 10 cm lead: 0.3 % at 662 keV
+    brick = Box([1.2, 2.6, 0.5], [2.3, 2.7, 1.6], "lead")
     world = World(
         sources=[PointSource("Cs-137", 150 * UCI_TO_BQ, src)],
         obstacles=[brick],
         background_cps=5.0,
     )
     parts, poses, durations = _dwells(world, 12, n=5)
-    data = data_from_dwells(parts, poses, durations, "Cs-137")
+    return src, brick, data_from_dwells(parts, poses, durations, "Cs-137"), poses
+
+
+def test_a_known_scene_removes_the_attenuation_bias():
+    """A lead brick hides the source from half of the dwells: the attenuation-free model reads
+    that as a weaker or displaced source, the model with the known brick does not."""
+    src, brick, data, _ = _behind_a_lead_brick()
     plain = fit_sources(data, BOUNDS, FitConfig(max_sources=1), isotope="Cs-137")
     scene = fit_sources(
         data.with_scene([brick]), BOUNDS, FitConfig(max_sources=1), isotope="Cs-137"
@@ -144,17 +150,8 @@ def test_dwell_factors_do_not_read_a_blocked_dwell_as_distance():
     0, those of the open dwells near 1."""
     from gamma_loc.estimation.dwell_factors import event_groups, profile_factors
     from gamma_loc.estimation.update import UpdateConfig, fit_update
-    from gamma_loc.sim.world import Box
 
-    src = np.array([2.5, 3.3, 1.0])
-    brick = Box([1.2, 2.6, 0.5], [2.3, 2.7, 1.6], "lead")
-    world = World(
-        sources=[PointSource("Cs-137", 150 * UCI_TO_BQ, src)],
-        obstacles=[brick],
-        background_cps=5.0,
-    )
-    parts, poses, durations = _dwells(world, 12, n=5)
-    data = data_from_dwells(parts, poses, durations, "Cs-137")
+    src, brick, data, poses = _behind_a_lead_brick()
     seed = np.array([[2.0, 3.0, 1.0]])
     one = FitConfig(max_sources=1)
     plain = fit_update(data, BOUNDS, seed, config=UpdateConfig(fit=one), isotope="Cs-137")

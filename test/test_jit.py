@@ -8,6 +8,7 @@ build first in one process, then runs the parallel one from the same cache in an
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
@@ -67,7 +68,7 @@ def test_parallel_build_runs_on_two_threads_after_the_serial_one_was_cached(tmp_
     ],
 )  # fmt: skip
 def test_every_serial_and_parallel_kernel_pair_has_two_cache_entries(module, names):
-    mod = __import__(module, fromlist=["_"])
+    mod = importlib.import_module(module)
     for name in names:
         builds = getattr(mod, name)
         assert builds[True].py_func.__qualname__ != builds[False].py_func.__qualname__, name

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from ros_harness import ConsoleProcess, spin_until
+from ros_harness import ConsoleProcess, spin_until, wait_until
 from sensor_msgs.msg import Image, PointCloud2
 
 from gamma_loc.geometry import make_pose
@@ -224,7 +224,7 @@ def test_a_record_that_overtakes_its_last_events_waits_for_them():
     worker = threading.Thread(target=lambda: reports.append(core.update()))
     worker.start()
     try:
-        assert spin_free_wait(lambda: core.events._waited, DEADLINE_S), "the update never waited"
+        assert wait_until(lambda: core.events._waited, DEADLINE_S), "the update never waited"
         assert _returns_while_held(core.estimates)  # the outputs stay readable meanwhile
         core.add_events(hits[cut:])  # the rest of the dwell arrives
     finally:
@@ -235,20 +235,3 @@ def test_a_record_that_overtakes_its_last_events_waits_for_them():
     assert any("waited" in note and "last events" in note for note in report.notes), report
     fit = next(note for note in report.notes if note.startswith("fit "))
     assert f"{dwell.imaged_events} cones (1 of 1 dwells)" in fit, (fit, dwell.imaged_events)
-
-
-def spin_free_wait(condition, deadline_s: float) -> bool:
-    """Poll ``condition()`` (no ROS) until it is true or the deadline passes."""
-    done = threading.Event()
-    end = threading.Event()
-    timer = threading.Timer(deadline_s, end.set)
-    timer.start()
-    try:
-        while not end.is_set():
-            if condition():
-                done.set()
-                break
-            end.wait(0.01)
-    finally:
-        timer.cancel()
-    return done.is_set()

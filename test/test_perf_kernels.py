@@ -56,18 +56,21 @@ def test_vector_rows_reconstruct_the_scalar_image(hits_and_poses, klein_nishina)
     data.settings = replace(data.settings, klein_nishina=klein_nishina)
     ours = reconstruct(data, BOUNDS, Mlem3dConfig(kernel="vector"))
     ref = reconstruct(data, BOUNDS, Mlem3dConfig(kernel="scalar"))
-    # the same refinements (the voxel sets follow the images), the same image to 1e-4 relative
-    # in every voxel that holds 1e-4 of the peak (below that MLEM's near-zero voxels differ in
-    # their float rounding only), the same totals
+    _assert_same_image(ours, ref)  # the same refinements: the voxel sets follow the images
+    assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-4)
+    trace = np.asarray(ref.log_likelihood)  # it crosses zero: relative to its scale
+    assert np.allclose(ours.log_likelihood, trace, rtol=1e-6, atol=1e-6 * np.abs(trace).max())
+
+
+def _assert_same_image(ours, ref) -> None:
+    """The same voxel set, every voxel holding 1e-4 of the peak within 1e-4 relative (below
+    that MLEM's near-zero voxels differ in their float rounding only), the same total."""
     assert np.array_equal(ours.voxels.centres, ref.voxels.centres)
     a, b = ours.activity_bq, ref.activity_bq
     held = b > 1e-4 * b.max()
     assert held.sum() > 100
     assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
     assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
-    assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-4)
-    trace = np.asarray(ref.log_likelihood)  # it crosses zero: relative to its scale
-    assert np.allclose(ours.log_likelihood, trace, rtol=1e-6, atol=1e-6 * np.abs(trace).max())
 
 
 @pytest.mark.parametrize(("parallel", "stored_mb"), [(False, 512.0), (True, 512.0), (True, 1e-6)])
@@ -88,12 +91,7 @@ def test_stored_rows_and_two_threads_reconstruct_todays_image(
         assert mlem.numba.get_num_threads() > 1, "the parallel path needs two numba threads"
         monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 0)
     ours = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=stored_mb))
-    assert np.array_equal(ours.voxels.centres, ref.voxels.centres)
-    a, b = ours.activity_bq, ref.activity_bq
-    held = b > 1e-4 * b.max()
-    assert held.sum() > 100
-    assert np.max(np.abs(a - b)[held] / b[held]) <= 1e-4
-    assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
+    _assert_same_image(ours, ref)
     assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-6)
     assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-9)
 

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from ros_harness import wait_until
 from test_polaris_codec import assert_hits_match, make_hits
 
 from gamma_loc.listmode import HIT_DTYPE
@@ -73,15 +74,6 @@ def reader_threads() -> int:
     return sum(t.name.startswith("polaris-") for t in threading.enumerate())
 
 
-def wait_for(cond, timeout=5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return cond()
-
-
 # ---------------------------------------------------------------------------------- TCP
 
 
@@ -99,8 +91,8 @@ def test_tcp_stream_with_control_commands(tmp_path):
     )  # fmt: skip
     tr.start()
     try:
-        assert wait_for(lambda: tr.state == "connected")
-        assert wait_for(lambda: server.sync_enabled)
+        assert wait_until(lambda: tr.state == "connected")
+        assert wait_until(lambda: server.sync_enabled)
         got = collect(tr, lambda p: sum(x.size for x in p) > 3000)
         assert tr.status().control.startswith("ok")
         server.stop()
@@ -150,7 +142,7 @@ def test_tcp_reconnects_forever_without_leaking():
     threads0, fds0 = reader_threads(), open_fds()
     tr = TcpTransport("127.0.0.1", port, backoff=Backoff(initial_s=0.01, cap_s=0.03))
     tr.start()
-    assert wait_for(lambda: tr.connect_failures >= 30)
+    assert wait_until(lambda: tr.connect_failures >= 30)
     assert reader_threads() == threads0 + 1
     # At most the socket of the attempt in flight (+ slack for other threads of the process).
     assert open_fds() <= fds0 + 3
@@ -160,12 +152,12 @@ def test_tcp_reconnects_forever_without_leaking():
         sink = TcpSink(port)
         server = CameraServer(source, sink, WallClock())
         server.start()
-        assert wait_for(lambda c=cycle: tr.generation == c + 1), tr.status()
+        assert wait_until(lambda c=cycle: tr.generation == c + 1), tr.status()
         got = collect(tr, lambda p: sum(x.size for x in p) > 50)
         assert got.size > 50
         server.stop()
         sink.close()
-        assert wait_for(lambda: tr.state != "connected")
+        assert wait_until(lambda: tr.state != "connected")
         assert tr.status().outage_s >= 0.0
     st = tr.status()
     assert st.disconnects == 4 and st.connects == 4
@@ -181,7 +173,7 @@ def test_tcp_reconnects_forever_without_leaking():
 def test_udp_datagrams_of_whole_records(tmp_path):
     tr = UdpTransport("127.0.0.1", 0, backoff=FAST)
     tr.start()
-    assert wait_for(lambda: tr.bound_port)
+    assert wait_until(lambda: tr.bound_port)
     served = tmp_path / "served.plm"
     sink = UdpSink("127.0.0.1", tr.bound_port)
     server = CameraServer(PoissonSource(3000.0), sink, WallClock(), served_path=served)
@@ -191,7 +183,7 @@ def test_udp_datagrams_of_whole_records(tmp_path):
     finally:
         server.stop()
         sink.close()
-    wait_for(lambda: tr.decoder.stats.hits >= server.served_hits)
+    wait_until(lambda: tr.decoder.stats.hits >= server.served_hits)
     tr.stop()
     served_hits, _ = load_hits(served)
     # Everything we drained before plus after the stop.
@@ -227,7 +219,7 @@ def test_serial_over_a_pty_pair(tmp_path):
         collect(tr, lambda p: sum(x.size for x in p) > 1000)
     finally:
         server.stop()
-    wait_for(lambda: tr.decoder.stats.hits >= server.served_hits)
+    wait_until(lambda: tr.decoder.stats.hits >= server.served_hits)
     tr.stop()
     sink.close()
     served_hits, _ = load_hits(served)
@@ -239,7 +231,7 @@ def test_serial_over_a_pty_pair(tmp_path):
 def test_serial_device_missing_is_retried():
     tr = SerialTransport("/dev/does-not-exist-gamma", backoff=Backoff(initial_s=0.01, cap_s=0.02))
     tr.start()
-    assert wait_for(lambda: tr.connect_failures >= 5)
+    assert wait_until(lambda: tr.connect_failures >= 5)
     assert "does-not-exist" in tr.status().last_error
     tr.stop()
 
@@ -275,7 +267,7 @@ def test_file_replay_rate_and_loop(tmp_path):
 def test_file_missing_reports_and_retries(tmp_path):
     tr = FileTransport(tmp_path / "nope.plm", backoff=Backoff(initial_s=0.01, cap_s=0.02))
     tr.start()
-    assert wait_for(lambda: tr.connect_failures >= 2)
+    assert wait_until(lambda: tr.connect_failures >= 2)
     assert "nope.plm" in tr.status().last_error and "no such file" in tr.status().last_error
     tr.stop()
 
@@ -329,7 +321,7 @@ def test_time_scale_runs_the_camera_clock_faster():
         return seen[-1][1] - seen[0][0] if seen else 0.0
 
     try:
-        assert wait_for(lambda: covered() >= 5.0, timeout=120)
+        assert wait_until(lambda: covered() >= 5.0, timeout=120)
     finally:
         server.stop()
     elapsed = time.monotonic() - t_start

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.sim_scenarios import ROOM_CS137_PLANAR
 from scipy.stats import chi2
 
 from gamma_loc.geometry import make_pose, rpy_to_matrix
@@ -192,15 +193,6 @@ def test_two_interaction_photopeak_rate_is_in_the_literature_range():
 
 # --- the sim-camera process following late odometry ---------------------------------------------
 
-LATE_ODOM_SCENARIO = """\
-bounds: [[0.0, 0.0, 0.0], [6.0, 6.0, 3.0]]
-sources:
-  - {isotope: Cs-137, activity_uCi: 400.0, position: [2.0, 1.0, 1.0]}
-background_cps: 5.0
-robot: {start: [1.0, 1.0, 0.0], speed: 0.5, planar: true}
-camera_mount: [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]
-"""
-
 
 @pytest.mark.ros
 def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(ros_node, tmp_path):
@@ -219,7 +211,7 @@ def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(r
     from msg_adapters.transforms import matrix_to_odometry
 
     scenario = tmp_path / "scenario.yaml"
-    scenario.write_text(LATE_ODOM_SCENARIO)
+    scenario.write_text(ROOM_CS137_PLANAR)
     served_path = tmp_path / "served.plm"
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:  # a port nobody reads
         sink.bind(("127.0.0.1", 0))

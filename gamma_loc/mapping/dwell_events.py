@@ -27,6 +27,7 @@ import numpy as np
 
 from gamma_loc.imaging.cones import build_cones
 from gamma_loc.imaging.config import ImagingConfig
+from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.imaging.pipeline import resolve_window
 from gamma_loc.imaging.world_cones import WorldCones, cones_with_pose
 from gamma_loc.listmode import HIT_DTYPE, concat, event_slices
@@ -48,6 +49,12 @@ class DwellSpan:
     end: float
     camera_pose: np.ndarray
     imaged_events: int  # the imager's cones of the dwell (0: unknown)
+
+    @classmethod
+    def of(cls, dwell: DwellImage, key: tuple) -> DwellSpan:
+        """The span of a dwell record, under the map's key for it."""
+        return cls(key, float(dwell.start), float(dwell.end), dwell.camera_pose,
+                   dwell.imaged_events)  # fmt: skip
 
 
 class DwellEvents:

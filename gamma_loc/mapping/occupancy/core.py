@@ -212,10 +212,7 @@ class OccupancyMapper:
         if not isinstance(self.events, DwellEvents):
             return
         for dwell in dwells:
-            span = DwellSpan(
-                dwell_key(dwell), float(dwell.start), float(dwell.end), dwell.camera_pose,
-                dwell.imaged_events,
-            )  # fmt: skip
+            span = DwellSpan.of(dwell, dwell_key(dwell))
             waited = self.events.await_dwell(dwell.isotope, span, COVER_WAIT_S)
             if waited > 0:
                 report.notes.append(
@@ -282,9 +279,7 @@ class OccupancyMapper:
             return
         report.changed = True
         key = dwell_key(dwell)
-        self._spans[(dwell.isotope, key)] = DwellSpan(
-            key, float(dwell.start), float(dwell.end), dwell.camera_pose, dwell.imaged_events
-        )
+        self._spans[(dwell.isotope, key)] = DwellSpan.of(dwell, key)
         report.notes.append(
             f"dwell {rep.dwell_id} {rep.isotope} applied: counts {rep.counts}, "
             f"{rep.duration:.1f} s, alpha_c {rep.alpha_c:.3f}, alpha_t {rep.alpha_t:.3f}, "
