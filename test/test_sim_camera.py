@@ -206,8 +206,9 @@ def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(r
     from ros_harness import ConsoleProcess, spin_until
     from rosgraph_msgs.msg import Clock
 
+    from gamma_loc.cli.sim_camera import SERVED_TOPIC
     from gamma_loc.polaris.recording import load_hits
-    from msg_adapters.stamps import from_sec
+    from msg_adapters.stamps import from_sec, to_sec
     from msg_adapters.transforms import matrix_to_odometry
 
     scenario = tmp_path / "scenario.yaml"
@@ -231,15 +232,25 @@ def test_sim_camera_poses_each_interval_where_the_robot_was_with_late_odometry(r
             odom_pub.publish(matrix_to_odometry(pose, stamp=from_sec(stamp)))
 
         ros_node.create_timer(0.05, tick)
+        served_until: list[float] = []  # the camera's own /sim_camera/served (its stream's end)
+        ros_node.create_subscription(
+            Clock, SERVED_TOPIC, lambda m: served_until.append(to_sec(m.clock)), 10
+        )
         args = ["sim-camera", "--scenario", str(scenario), "--use-sim-time"]
-        args += ["--udp", f"127.0.0.1:{port}", "--duration", "16"]
+        args += ["--udp", f"127.0.0.1:{port}", "--duration", "120"]
         args += ["--record-served", str(served_path)]
         with ConsoleProcess("gamma-loc", args) as sim:
-            # Time starts once the camera serves (its Monte Carlo warm): seconds on each side.
-            assert spin_until(ros_node, lambda: "serving" in sim.output(), 300), sim.output()
+            # "serving" is printed before DDS discovery: time starts once the camera reports
+            # it has our /clock, and the switch comes once its stream is flowing (a second
+            # served), so that there are seconds of events on each side however slow both are.
+            assert spin_until(ros_node, lambda: served_until, 300), sim.output()
             state["run"] = True
+            assert spin_until(ros_node, lambda: served_until[-1] > t0 + 1.0, 300), sim.output()
             t_switch = state["switch"] = state["t"] + 8.0
-            assert spin_until(ros_node, lambda: not sim.alive(), 300), sim.output()
+            assert spin_until(ros_node, lambda: served_until[-1] > t_switch + 4.0, 300), (
+                sim.output()
+            )
+            assert sim.stop() == 0, sim.output()
             output = sim.output()
     served, _ = load_hits(served_path)
     starts, _ = event_slices(served)
