@@ -181,7 +181,7 @@ def _set(ros_node, client, name: str, value):
 
     req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
     fut = client.call_async(req)
-    assert spin_until(ros_node, fut.done, timeout=10), f"set {name}: no answer"
+    assert spin_until(ros_node, fut.done, timeout=60), f"set {name}: no answer"
     return fut.result().results[0]
 
 
@@ -190,7 +190,7 @@ def _get(ros_node, client, names: list[str]) -> list:
     from rclpy.parameter import parameter_value_to_python
 
     fut = client.call_async(GetParameters.Request(names=names))
-    assert spin_until(ros_node, fut.done, timeout=10)
+    assert spin_until(ros_node, fut.done, timeout=60)
     return [parameter_value_to_python(v) for v in fut.result().values]
 
 

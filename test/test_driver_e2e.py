@@ -138,7 +138,7 @@ def test_tcp_sim_camera_to_subscriber(ros_node, scenario, tmp_path):
         assert_same_hits(listener.hits(), served)
         # Stamps are ROS (wall) time, not camera ticks since start-up.
         assert abs(listener.clouds[-1][0] - time.time()) < 30.0
-        assert listener.spin(lambda: any(d[2]["sync_records"] != "0" for d in listener.diags), 5)
+        assert listener.spin(lambda: any(d[2]["sync_records"] != "0" for d in listener.diags), 60)
 
 
 def test_udp_sim_camera_to_subscriber(ros_node, scenario, tmp_path):
@@ -147,7 +147,7 @@ def test_udp_sim_camera_to_subscriber(ros_node, scenario, tmp_path):
     served_path = tmp_path / "served.plm"
     with driver("transport:=udp", f"udp_port:={port}") as drv:
         assert listener.wait_for_driver(), drv.output()
-        assert listener.spin(lambda: any(d[2]["state"] == "connected" for d in listener.diags), 10)
+        assert listener.spin(lambda: any(d[2]["state"] == "connected" for d in listener.diags), 60)
         args = ["--udp", f"127.0.0.1:{port}", "--pose", "1,1,0.5", "--duration", "2"]
         with sim_camera(scenario, *args, "--record-served", str(served_path)) as sim:
             served = run_stream(listener, sim, served_path)
@@ -162,7 +162,7 @@ def test_serial_over_pty_to_subscriber(ros_node, scenario, tmp_path):
         "transport:=serial", f"serial_device:={link}", "baudrate:=921600", "reconnect_max_s:=0.3"
     ) as drv:
         assert listener.wait_for_driver(), drv.output()
-        assert listener.spin(lambda: any(d[1] == 2 for d in listener.diags), 10), drv.output()
+        assert listener.spin(lambda: any(d[1] == 2 for d in listener.diags), 60), drv.output()
         args = ["--serial", "pty", "--pose", "1,1,0.5", "--duration", "3"]
         with sim_camera(scenario, *args, "--record-served", str(served_path)) as sim:
             assert sim.wait_for_output("serving serial", timeout=120), sim.output()

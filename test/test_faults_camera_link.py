@@ -125,9 +125,9 @@ def test_tcp_connection_reset_twice_reconnects_and_loses_only_what_was_in_flight
             # Stop the camera side cleanly (no reset): every byte sent must arrive.
             proxy.stop_listening()
             sim.stop()
-            assert watch.spin(lambda: proxy.live() is None, 10)
+            assert watch.spin(lambda: proxy.live() is None, 60)
             watch.wait_quiet()
-            assert watch.spin(lambda: watch.last().get("disconnects") == "3", 10), watch.last()
+            assert watch.spin(lambda: watch.last().get("disconnects") == "3", 60), watch.last()
             diag = watch.last()
             assert drv.alive(), drv.output()
         assert drv.proc.returncode == 0, drv.output()  # a clean exit, not a crash
@@ -173,9 +173,9 @@ def test_garbage_spliced_into_the_tcp_stream_is_skipped_and_counted(ros_node, sc
             assert watch.spin(lambda: watch.n_hits() > 3000, 40), drv.output()
             proxy.stop_listening()
             sim.stop()
-            assert watch.spin(lambda: proxy.live() is None, 10)
+            assert watch.spin(lambda: proxy.live() is None, 60)
             watch.wait_quiet()
-            assert watch.spin(lambda: watch.last().get("disconnects") == "1", 10), watch.last()
+            assert watch.spin(lambda: watch.last().get("disconnects") == "1", 60), watch.last()
             diag = watch.last()
             assert drv.alive(), drv.output()
 
@@ -209,7 +209,7 @@ def test_udp_datagrams_lost_reordered_and_duplicated(ros_node, scenario):
         driver("transport:=udp", f"udp_port:={udp_port}") as drv,
     ):
         assert watch.wait_for_driver(), drv.output()
-        assert watch.spin(lambda: watch.last().get("state") == "connected", 15), drv.output()
+        assert watch.spin(lambda: watch.last().get("state") == "connected", 60), drv.output()
         with sim_camera(scenario, "--udp", f"127.0.0.1:{relay.port}", "--duration", "4") as sim:
             assert watch.spin(lambda: not sim.alive(), 40), sim.output()
         watch.wait_quiet()
@@ -285,7 +285,7 @@ def test_serial_adapter_pulled_and_plugged_back(ros_node, tmp_path):
         assert watch.spin(lambda: watch.n_hits() > 500, 30), drv.output()
         cam.unplug()  # mid-stream: the writer is still writing
         t_pull = time.monotonic()
-        assert watch.spin(lambda: any(t > t_pull and lvl == 2 for t, lvl, _ in watch.diags), 10), (
+        assert watch.spin(lambda: any(t > t_pull and lvl == 2 for t, lvl, _ in watch.diags), 60), (
             drv.output()
         )
         outage = [d for t, lvl, d in watch.diags if t > t_pull and lvl == 2][-1]

@@ -143,7 +143,7 @@ def test_planner_killed_mid_mission_resumes_from_the_latest_map_and_pose(mission
                 return st
         return None
 
-    assert mission.spin(lambda: decision() is not None, 10), (g, w.states[n_states:])
+    assert mission.spin(lambda: decision() is not None, 60), (g, w.states[n_states:])
     st = decision()
     assert st["target_kind"] == "map", st
     target = np.array([float(st[k]) for k in ("target_x", "target_y", "target_z")])

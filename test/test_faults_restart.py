@@ -102,7 +102,7 @@ def test_mapper_killed_applies_the_dwell_made_while_it_was_down(ros_node, tmp_pa
         out = second.output()
         assert ok, out
         assert "2 dwell(s) restored" in out and "dwell 2 Cs-137 applied" in out, out
-        assert spin_until(ros_node, lambda: len(sources) > n_before and sources[-1].poses, 10)
+        assert spin_until(ros_node, lambda: len(sources) > n_before and sources[-1].poses, 60)
         p = sources[-1].poses[0].position
         assert np.linalg.norm([p.x - SOURCE[0], p.y - SOURCE[1], p.z - SOURCE[2]]) < 0.15
     finally:
@@ -254,7 +254,7 @@ def test_a_restarted_subscriber_gets_the_dwells_it_missed_not_only_the_last(ros_
             DiagnosticArray, "/gamma_camera/dwell", lambda m: late.append(_record_values(m)),
             latched_qos(16),
         )  # fmt: skip
-        cam.run(lambda: False, 2.0)
+        cam.run(lambda: {"0", "1"} <= {r["dwell_id"] for r in late}, 60)
     finally:
         imager.stop()
     got = {r["dwell_id"] for r in late}
@@ -288,7 +288,7 @@ def test_planner_takes_dwells_of_a_restarted_imager_as_new_waypoints(ros_node, t
             start = time.time()
             spin_until(ros_node, lambda: False, 0.3)
             imager.publish(synthetic_dwell(n, dwell_id, start=start, duration=0.3))
-            ok = spin_until(ros_node, lambda k=k: len(goals) >= k + 1, 20)
+            ok = spin_until(ros_node, lambda k=k: len(goals) >= k + 1, 60)
             assert ok, (k, states[-1:], planner.output())
         assert states[-1]["waypoints"] == "4"
     finally:

@@ -106,8 +106,8 @@ def test_imager_node_images_each_isotope_of_each_dwell(ros_node):
 
     with ConsoleProcess("mlem_imager", args) as node:
         assert node.wait_for_output("imaging Cs-137, Co-60", timeout=60), node.output()
-        assert spin_until(ros_node, lambda: pub_events.get_subscription_count() > 0, 20)
-        assert spin_until(ros_node, lambda: pub_odom.get_subscription_count() > 0, 20)
+        assert spin_until(ros_node, lambda: pub_events.get_subscription_count() > 0, 60)
+        assert spin_until(ros_node, lambda: pub_odom.get_subscription_count() > 0, 60)
         pub_events.publish(_malformed_cloud())
         pub_events.publish(_garbage_cloud(T0 + 0.5))
         for k, t in enumerate(np.arange(T0, T0 + 40.0, 0.5)):
@@ -215,8 +215,9 @@ def test_motion_free_images_a_turning_robot_slice_by_slice(ros_node):
     ros_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     with ConsoleProcess("mlem_imager", args) as node:
         assert node.wait_for_output("free-moving: slices of 6.0 s", timeout=60), node.output()
-        assert spin_until(ros_node, lambda: pub_events.get_subscription_count() > 0, 20)
-        assert spin_until(ros_node, lambda: pub_odom.get_subscription_count() > 0, 20)
+        assert spin_until(ros_node, lambda: pub_events.get_subscription_count() > 0, 60)
+        assert spin_until(ros_node, lambda: pub_odom.get_subscription_count() > 0, 60)
+
         # Odometry is best effort (sensor QoS): samples published before the subscription has
         # matched this writer are lost, and slices start at the first one received. Repeat the
         # first sample (later copies are refused as not newer) until the imager is slicing.

@@ -83,9 +83,7 @@ def test_voxel_cloud_arrives_byte_identical(ros_node):
         assert view.alive(), view.output()[-3000:]
         assert spin_until(ros_node, lambda: "serving ws://" in view.output(), 60), view.output()
         deadline = time.monotonic() + 60
-        channel, payload = asyncio.run(
-            _receive_topic(f"ws://127.0.0.1:{port}", VOXELS, deadline)
-        )
+        channel, payload = asyncio.run(_receive_topic(f"ws://127.0.0.1:{port}", VOXELS, deadline))
         out = view.output()
     assert channel["encoding"] == "cdr" and channel["schemaEncoding"] == "ros2msg", channel
     assert channel["schemaName"] == "sensor_msgs/msg/PointCloud2", channel

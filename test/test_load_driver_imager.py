@@ -87,16 +87,24 @@ def run_load(ros_node, seconds: float) -> dict:
                 rss[name].append((time.monotonic() - t0, p.memory_info().rss))
             assert drv.alive() and img.alive(), drv.output() + img.output()
         sent = json.loads(blaster.stdout.readline())
-        # Drain: until the imager has counted every event (or stops counting).
+
+        # Drain: until both diagnostics count every event (or the imager stops counting).
+        def counted(name: str) -> int:
+            last_diag = diags[name][-1]
+            if name == "camera_driver" and int(last_diag["published_hits"]) < sent["hits"]:
+                return -1  # decoded, not yet all published
+            return int(last_diag["events"])
+
         last, since = -1, time.monotonic()
-        while time.monotonic() - since < 10.0:
-            spin_until(ros_node, lambda: False, 0.5)
-            got = int(diags["mlem_imager"][-1]["events"])
-            if got == sent["events"]:
+        while time.monotonic() - since < 60.0:
+            if spin_until(
+                ros_node,
+                lambda: min(counted("camera_driver"), counted("mlem_imager")) >= sent["events"],
+                0.5,
+            ):
                 break
-            if got != last:
-                last, since = got, time.monotonic()
-        spin_until(ros_node, lambda: False, 1.2)  # the last diagnostics of both
+            if counted("mlem_imager") != last:
+                last, since = counted("mlem_imager"), time.monotonic()
         for name, p in procs.items():
             rss[name].append((time.monotonic() - t0, p.memory_info().rss))
         assert drv.alive() and img.alive(), drv.output() + img.output()

@@ -87,14 +87,21 @@ def test_sigkill_and_restart_republish_the_same_map_and_sources(ros_node, tmp_pa
     keep = _publish_dwells(ros_node, [_dwell(n) for n in range(3)])  # latched, stays up
     first = _mapper(snapshot)
     try:
+        newest = _dwell(2).end
+
+        def holds_all_three() -> bool:  # each view of the map, stamped with the newest dwell
+            views = (listen.voxels, listen.estimates, listen.sources, listen.markers)
+            return all(views) and all(
+                to_sec(v[-1].header.stamp) == pytest.approx(newest)
+                for v in (listen.voxels, listen.estimates, listen.sources)
+            )
+
         ok = spin_until(
             ros_node,
-            lambda: "3 dwells" in first.output() and listen.sources and listen.sources[-1].poses,
-            timeout=60,
+            lambda: "3 dwells" in first.output() and holds_all_three(),
+            timeout=120,
         )
-        assert ok, first.output()
-        # The last messages published before the crash.
-        spin_until(ros_node, lambda: False, timeout=1.0)
+        assert ok and listen.sources[-1].poses, first.output()
         voxels_before = pointcloud2_to_array(listen.voxels[-1]).copy()
         sources_before = _poses(listen.sources[-1])
         assert len(voxels_before) > 0
@@ -112,8 +119,8 @@ def test_sigkill_and_restart_republish_the_same_map_and_sources(ros_node, tmp_pa
         )
         assert ok, second.output()
         # The latched dwells arrive again (a loaded machine may take longer than the map)
-        spin_until(ros_node, lambda: "already in the map" in second.output(), timeout=30.0)
-        spin_until(ros_node, lambda: False, timeout=1.0)  # ... and all of them
+        spin_until(ros_node, lambda: second.output().count("already in the map") >= 3, 120)
+        spin_until(ros_node, holds_all_three, timeout=120)
         out = second.output()
         assert "3 dwell(s) restored" in out, out
         assert "already in the map" in out, out  # the replayed latched dwells are not re-applied
@@ -154,18 +161,18 @@ def test_save_and_reset_services(ros_node, tmp_path):
         )
         save = ros_node.create_client(Trigger, "/radiation_mapper/save")
         reset = ros_node.create_client(Trigger, "/radiation_mapper/reset")
-        assert save.wait_for_service(timeout_sec=10)
+        assert save.wait_for_service(timeout_sec=60)
         fut = save.call_async(Trigger.Request())
-        assert spin_until(ros_node, fut.done, timeout=10)
+        assert spin_until(ros_node, fut.done, timeout=60)
         assert fut.result().success and "2 dwells" in fut.result().message
         assert snapshot.exists()
         n = len(listen.voxels)
         fut = reset.call_async(Trigger.Request())
-        assert spin_until(ros_node, fut.done, timeout=10)
+        assert spin_until(ros_node, fut.done, timeout=60)
         assert fut.result().success
-        assert spin_until(ros_node, lambda: len(listen.voxels) > n, timeout=10)
+        assert spin_until(ros_node, lambda: len(listen.voxels) > n, timeout=60)
         assert listen.voxels[-1].width == 0 and not listen.sources[-1].poses
-        assert spin_until(ros_node, lambda: listen.estimates[-1].width == 0, timeout=10)
+        assert spin_until(ros_node, lambda: listen.estimates[-1].width == 0, timeout=60)
     finally:
         mapper.stop()
     from gamma_loc.mapping.occupancy.persistence import load_snapshot

@@ -59,8 +59,8 @@ def test_core_poses_events_waits_for_odometry_and_survives_a_snapshot(mission, t
 def _publish_mission(ros_node, mission) -> None:
     pub_ev = ros_node.create_publisher(PointCloud2, "/gamma_camera/events", reliable_qos(100))
     pub_od = ros_node.create_publisher(Odometry, "/odom", 50)
-    assert spin_until(ros_node, lambda: pub_ev.get_subscription_count() > 0, timeout=20)
-    assert spin_until(ros_node, lambda: pub_od.get_subscription_count() > 0, timeout=20)
+    assert spin_until(ros_node, lambda: pub_ev.get_subscription_count() > 0, timeout=60)
+    assert spin_until(ros_node, lambda: pub_od.get_subscription_count() > 0, timeout=60)
     for t, pose, hits in mission:
         for k, tt in enumerate(np.arange(t - 2.0, t + 32.0, 0.5)):
             pub_od.publish(matrix_to_odometry(pose, stamp=from_sec(float(tt))))
@@ -108,7 +108,7 @@ def test_node_publishes_the_fitted_table_and_closes_on_sigint(ros_node, mission,
                 return False
             return sources[-1].header == estimates[-1].header == markers[-1].markers[-1].header
 
-        assert spin_until(ros_node, same_stamp, timeout=10), proc.output()[-3000:]
+        assert spin_until(ros_node, same_stamp, timeout=60), proc.output()[-3000:]
         views = (estimates[-1], sources[-1], markers[-1])
         table = assert_views_agree_with_the_table(ros_node, *views)
         best = table[0]

@@ -111,14 +111,14 @@ def test_multi_strategy_serves_explores_and_stops(ros_node, tmp_path):
     state_file = tmp_path / "multi.json"
     with _planner(state_file) as planner:
         assert planner.wait_for_output("ready: strategy multi", 60), planner.output()
-        assert spin_until(ros_node, lambda: world.rec.get_subscription_count() > 0, 20)
-        assert spin_until(ros_node, lambda: world.table.get_subscription_count() > 0, 20)
+        assert spin_until(ros_node, lambda: world.rec.get_subscription_count() > 0, 60)
+        assert spin_until(ros_node, lambda: world.table.get_subscription_count() > 0, 60)
 
         # 1. A is imprecise (0.3 m), B is done (0.02 m): serve A.
         world.dwell([3.0, 3.0, 1.0], T0, 10.0)
         world.sources([_source(A, 0.3, 200.0), _source(B, 0.02, 100.0), WALL_SOURCE], T0 + 10.5)
         assert spin_until(ros_node, lambda: len(goals) >= 1, 60), planner.output()
-        assert spin_until(ros_node, lambda: states[-1]["decisions"] == "1", 10)
+        assert spin_until(ros_node, lambda: states[-1]["decisions"] == "1", 60)
         st = states[-1]
         assert st["strategy"] == "multi" and st["target_kind"] == "serve", st
         target = np.array([float(st[f"target_{k}"]) for k in "xyz"])
@@ -130,15 +130,16 @@ def test_multi_strategy_serves_explores_and_stops(ros_node, tmp_path):
 
         # 2a. More of the old waypoint, begun before the goal went out: no new decision.
         world.dwell([3.0, 3.0, 1.0], time.time() - 3.0, 2.0)
-        spin_until(ros_node, lambda: False, 2.0)
+        data_only = "began before the last goal: data only"
+        assert spin_until(ros_node, lambda: data_only in planner.output(), 60), planner.output()
+        spin_until(ros_node, lambda: False, 0.5)  # a (wrong) decision after it would come now
         assert len(goals) == 1 and states[-1]["decisions"] == "1", states[-1]
-        assert "began before the last goal: data only" in planner.output()
 
         # 2. Both done, but two 10 s looks have not observed the whole room: explore.
         world.dwell(goals[-1], T0 + 30.0, 10.0)
         world.sources([_source(A, 0.03, 200.0), _source(B, 0.02, 100.0), WALL_SOURCE], T0 + 40.5)
         assert spin_until(ros_node, lambda: len(goals) >= 2, 60), planner.output()
-        assert spin_until(ros_node, lambda: states[-1]["decisions"] == "2", 10)
+        assert spin_until(ros_node, lambda: states[-1]["decisions"] == "2", 60)
         assert states[-1]["waypoints"] == "3"  # the data-only dwell counts as data
         st = states[-1]
         assert st["target_kind"] == "explore", st

@@ -132,7 +132,7 @@ def test_planner_bootstraps_uses_the_map_resumes_after_a_crash_and_stops(ros_nod
         feed.pose(p0)
         feed.dwell(_dwell(0, p0, now))
         # No map yet: after map_wait it bootstraps from the image peak.
-        assert spin_until(ros_node, lambda: len(watch.goals) >= 1, 20.0), planner.output()
+        assert spin_until(ros_node, lambda: len(watch.goals) >= 1, 60), planner.output()
         st = watch.states[-1]
         g1 = watch.goal()
         assert 0.1 <= np.linalg.norm(g1 - p0) <= 6.0
@@ -140,14 +140,16 @@ def test_planner_bootstraps_uses_the_map_resumes_after_a_crash_and_stops(ros_nod
         # The imager's next dwell at the old place (begun before the goal went out) is more
         # data there, not a new waypoint: no new goal.
         feed.dwell(_dwell(7, p0, time.time() + 0.5))
-        spin_until(ros_node, lambda: False, 1.5)
+        assert spin_until(ros_node, lambda: "not a new waypoint" in planner.output(), 60), (
+            planner.output()
+        )
+        spin_until(ros_node, lambda: False, 0.5)  # a (wrong) goal after it would come now
         assert len(watch.goals) == 1 and watch.states[-1]["waypoints"] == "1"
-        assert "not a new waypoint" in planner.output()
         # Dwell 2 at the goal, then its map: the planner aims at the map's estimate.
         feed.pose(ring[1])
         feed.dwell(_dwell(1, ring[1], now + 60))
         feed.map([_estimate(0.6)], now + 61)
-        assert spin_until(ros_node, lambda: len(watch.goals) >= 2, 20.0), planner.output()
+        assert spin_until(ros_node, lambda: len(watch.goals) >= 2, 60), planner.output()
         assert spin_until(ros_node, lambda: watch.states[-1].get("target_kind") == "map")
         st = watch.states[-1]
         assert st["waypoints"] == "2" and float(st["spread_m"]) == pytest.approx(0.6)

@@ -77,7 +77,7 @@ def test_record_play_echo_roundtrip(tmp_path, ros_node):
         try:
             pub = Publisher()
             for topic in (EVENTS, ODOM, SOURCES):
-                assert rec.wait_for_output(f"recording {topic}", 20), rec.output()
+                assert rec.wait_for_output(f"recording {topic}", 60), rec.output()
 
             # While the graph is up: topics lists it with types, echo prints any type.
             # generous discovery time: a loaded CI machine may answer after the default 3 s
@@ -127,10 +127,11 @@ def test_record_play_echo_roundtrip(tmp_path, ros_node):
     ros_node.create_subscription(
         Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 10
     )
+    play_args = ["play", bag, "--rate", "2", "--delay", "2", "--linger", "60"]
+    # the second recorder must get every message: play once it has subscribed
+    play_args += ["--wait-for-subscribers", EVENTS, ODOM, "--wait-timeout", "120"]
     with ConsoleProcess("gamma-loc", ["record", replayed]) as rec2:
-        with ConsoleProcess(
-            "gamma-loc", ["play", bag, "--rate", "2", "--delay", "2", "--linger", "60"]
-        ) as play:
+        with ConsoleProcess("gamma-loc", play_args) as play:
             assert spin_until(ros_node, lambda: "end of bag" in play.output(), 60), play.output()
             spin_until(ros_node, lambda: False, timeout=1.0)
             echo = run_cli(["echo", SOURCES, "--once", "--json", "--timeout", "20"], timeout=40)
