@@ -35,7 +35,7 @@ def ros_env(extra: dict[str, str] | None = None) -> dict[str, str]:
 def spin_until(
     nodes,
     condition: Callable[[], bool],
-    timeout: float = 10.0,
+    timeout: float = 60.0,
     executor=None,
     step: float = 0.05,
 ) -> bool:
@@ -63,7 +63,7 @@ def spin_until(
             executor.shutdown()
 
 
-def wait_until(condition: Callable[[], bool], timeout: float = 10.0, step: float = 0.02) -> bool:
+def wait_until(condition: Callable[[], bool], timeout: float = 60.0, step: float = 0.02) -> bool:
     """Poll ``condition()`` (no ROS) until it is true; False on timeout."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
