@@ -73,14 +73,24 @@ def _assert_same_image(ours, ref) -> None:
     assert a.sum() == pytest.approx(b.sum(), rel=1e-6)
 
 
-@pytest.mark.parametrize(("parallel", "stored_mb"), [(False, 512.0), (True, 512.0), (True, 1e-6)])
+@pytest.mark.parametrize(
+    ("parallel", "stored_mb", "stored_format", "reader"),
+    [
+        (False, 512.0, "dense", "_matrix_pass"),
+        (True, 512.0, "dense", "_matrix_pass"),
+        (True, 512.0, "sparse", "_stored_pass"),
+        (True, 1e-6, "dense", None),
+    ],
+)
 def test_stored_rows_and_two_threads_reconstruct_todays_image(
-    hits_and_poses, monkeypatch, parallel, stored_mb
+    hits_and_poses, monkeypatch, parallel, stored_mb, stored_format, reader
 ):
-    """Rows stored from a level's second iteration on (or, over the budget, recomputed), on one
-    thread or on every thread, give the image of the recomputed rows on one thread (the
+    """Rows kept whole in a dense matrix or stored sparse (or, over the budget, recomputed), on
+    one thread or on every thread, give the image of the recomputed rows on one thread (the
     reconstruction before the stored rows). The parallel path once lost its chunks' scalar sums
-    (background and log-likelihood came out 0): this is the test that catches it."""
+    (background and log-likelihood came out 0): this is the test that catches it. ``reader``:
+    the pass that must have read the stored rows (counted, so that a silent fall-back to
+    recomputing cannot pass)."""
     from gamma_loc.mapping.mlem3d import mlem
 
     parts, poses = hits_and_poses
@@ -90,15 +100,65 @@ def test_stored_rows_and_two_threads_reconstruct_todays_image(
     if parallel:
         assert mlem.numba.get_num_threads() > 1, "the parallel path needs two numba threads"
         monkeypatch.setattr(mlem, "PARALLEL_MIN_PAIRS", 0)
-    ours = reconstruct(data, BOUNDS, Mlem3dConfig(stored_rows_mb=stored_mb))
+    calls = {"_matrix_pass": 0, "_stored_pass": 0}
+    for name in calls:
+        builds = getattr(mlem, name)
+
+        def counted(*args, _name=name, _build=builds[parallel]):
+            calls[_name] += 1
+            return _build(*args)
+
+        monkeypatch.setattr(mlem, name, {parallel: counted})
+    cfg = Mlem3dConfig(stored_rows_mb=stored_mb, stored_format=stored_format)
+    ours = reconstruct(data, BOUNDS, cfg)
     _assert_same_image(ours, ref)
     assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-6)
     assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-9)
+    iterations = cfg.coarse_iterations + cfg.fine_iterations * (len(ours.levels) - 1)
+    readers = {"_matrix_pass": 1, "_stored_pass": 2}  # the passes that compute the rows
+    for name, count in calls.items():
+        expected = iterations - readers[name] * len(ours.levels) if name == reader else 0
+        assert count == expected, name
+
+
+def test_background_density_equals_its_numpy_quadrature():
+    """The numba quadrature of :func:`background_density` against the numpy form it replaced
+    (the same 64 Gauss-Legendre nodes), with the tail on and off (the 3D MLEM's core kernel)."""
+    from gamma_loc.imaging.kinematics import klein_nishina
+    from gamma_loc.system_model.near_field import background_density, kernel_table
+
+    rng = np.random.default_rng(8)
+    theta = rng.uniform(0.05, 3.1, 500)
+    sigma = rng.uniform(0.02, 0.3, 500)
+    energy = rng.choice([356.0, 662.0, 1332.0], 500)
+    x, w = np.polynomial.legendre.leggauss(64)
+
+    def integral(a, weight, lo, hi, use_kn):
+        half = 0.5 * (hi - lo)
+        th = lo[:, None] + half[:, None] * (x[None, :] + 1.0)
+        k = weight[:, None] * np.exp(-((th - theta[:, None]) ** 2) * a[:, None])
+        if use_kn:
+            k = k * klein_nishina(energy[:, None], np.cos(th))
+        return 0.5 * (k * np.sin(th) * w[None, :]).sum(axis=1) * half
+
+    for tail_weight in (0.22, 0.0):
+        kern = kernel_table(sigma, 1.2, 7.0, tail_weight)
+        width = 1.0 / np.sqrt(2.0 * kern[:, 0])
+        lo = np.clip(theta - 6.0 * width, 0.0, np.pi)
+        hi = np.clip(theta + 6.0 * width, 0.0, np.pi)
+        for use_kn in (True, False):
+            ref = integral(kern[:, 0], kern[:, 1], lo, hi, use_kn) + integral(
+                kern[:, 2], kern[:, 3], 0.0 * theta, 0.0 * theta + np.pi, use_kn
+            )
+            ours = background_density(theta, kern, energy, use_kn)
+            assert np.max(np.abs(ours - ref) / ref) < 1e-12
 
 
 def test_kernel_name_is_checked():
     with pytest.raises(ValueError, match="kernel"):
         Mlem3dConfig(kernel="gpu")
+    with pytest.raises(ValueError, match="stored_format"):
+        Mlem3dConfig(stored_format="csr")
 
 
 def _row(name: str, value: float, unit: str = "s") -> BenchResult:

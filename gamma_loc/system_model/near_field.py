@@ -367,33 +367,49 @@ def kernel_table(
     return np.ascontiguousarray(out)
 
 
+@njit(cache=True, fastmath=True)
+def _ring_integrals(theta, kern, energy, use_kn, x, w):
+    """beta_i of :func:`background_density`: Gauss-Legendre nodes ``x`` and weights ``w`` on the
+    core's window (theta_i +- 6 widths, clipped to [0, pi]) and on [0, pi] for the tail (skipped
+    where its weight is 0: the 3D MLEM's truncated core kernel)."""
+    out = np.empty(theta.size)
+    for i in range(theta.size):
+        k_e = energy[i] / ELECTRON_MASS_KEV
+        width = 1.0 / math.sqrt(2.0 * kern[i, 0])
+        lo = min(max(theta[i] - 6.0 * width, 0.0), math.pi)
+        hi = min(max(theta[i] + 6.0 * width, 0.0), math.pi)
+        total = 0.0
+        for part in range(2):
+            a, weight = kern[i, 2 * part], kern[i, 2 * part + 1]
+            if part == 1:
+                lo, hi = 0.0, math.pi
+                if weight == 0.0:
+                    continue
+            half = 0.5 * (hi - lo)
+            acc = 0.0
+            for m in range(x.size):
+                th = lo + half * (x[m] + 1.0)
+                d = th - theta[i]
+                v = weight * math.exp(-d * d * a)
+                if use_kn:
+                    v *= klein_nishina_ratio(k_e, min(max(math.cos(th), -1.0), 1.0))
+                acc += v * math.sin(th) * w[m]
+            # (1/4pi) * int 2 pi sin(th) K dth = 0.5 * int sin(th) K dth
+            total += 0.5 * acc * half
+        out[i] = total
+    return out
+
+
 def background_density(
     theta: np.ndarray, kern: np.ndarray, energy: np.ndarray, use_kn: bool = True, nodes: int = 64
 ) -> np.ndarray:
     """beta_i = (1 / 4 pi) * integral of K_i over all directions: the kernel's value for an
     isotropic background, on the same (unnormalised) scale as t_i. The narrow core and the
     wide tail are integrated separately (Gauss-Legendre around theta_i, and over [0, pi])."""
-    theta = np.asarray(theta, dtype=np.float64)
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
     if theta.size == 0:
         return np.zeros(0)
     x, w = np.polynomial.legendre.leggauss(nodes)
-    e = np.asarray(energy, dtype=np.float64)[:, None]
-
-    def integral(a, weight, lo, hi):
-        half = 0.5 * (hi - lo)
-        th = lo[:, None] + half[:, None] * (x[None, :] + 1.0)
-        k = weight[:, None] * np.exp(-((th - theta[:, None]) ** 2) * a[:, None])
-        if use_kn:
-            from gamma_loc.imaging.kinematics import klein_nishina
-
-            k = k * klein_nishina(e, np.cos(th))
-        # (1/4pi) * int 2 pi sin(th) K dth = 0.5 * int sin(th) K dth
-        return 0.5 * (k * np.sin(th) * w[None, :]).sum(axis=1) * half
-
-    width = 1.0 / np.sqrt(2.0 * kern[:, 0])
-    lo = np.clip(theta - 6.0 * width, 0.0, np.pi)
-    hi = np.clip(theta + 6.0 * width, 0.0, np.pi)
-    zeros = np.zeros_like(theta)
-    return integral(kern[:, 0], kern[:, 1], lo, hi) + integral(
-        kern[:, 2], kern[:, 3], zeros, zeros + np.pi
-    )
+    energy = np.ascontiguousarray(np.broadcast_to(energy, theta.shape), dtype=np.float64)
+    kern = np.ascontiguousarray(kern, dtype=np.float64)
+    return _ring_integrals(theta, kern, energy, bool(use_kn), x, w)

@@ -5,7 +5,8 @@ every event over every voxel, rows computed on the fly) on a 1 m^3 box of 2.5 cm
 from three poses 1-2 m away. ``mlem3d_update_{10k,30k,100k,300k}_events``: the MLEM stage of an
 online mapper update (the mapper's subsample to ``max_mlem_events``, coarse-to-fine reconstruct,
 peaks) in a 5 x 4 x 2.5 m room at 0.5 m, three refinements, with the mapper's defaults: both
-cores, each level's rows stored from its second iteration on (``Mlem3dConfig.stored_rows_mb``).
+cores, each level's rows kept as a dense float32 matrix written by its first iteration
+(``Mlem3dConfig.stored_rows_mb``).
 Each update is a cold reconstruction (no warm start from a previous update's image).
 
 Data: one Monte Carlo pool (a 1 mCi Cs-137 source, fixed seeds), built once per process outside
@@ -149,7 +150,8 @@ def _update_bench(n: int):
             target=UPDATE_TARGET_S if n == 100_000 else None,
             note=(
                 f"{n} events, MLEM on {used} (max_mlem_events), room 5x4x2.5 m from 0.5 m, 3 "
-                f"refinements, cold start, rows stored up to {ours_cfg.stored_rows_mb:g} MB, "
+                f"refinements, cold start, rows stored up to {ours_cfg.stored_rows_mb:g} MB "
+                f"({ours_cfg.stored_format}), "
                 f"{numba.get_num_threads()} numba threads, {cpu:.2f} CPU-s per update; "
                 f"reference: scalar rows on "
                 f"{n_ref} events, scaled x{used / n_ref:.1f}; {_load()}"

@@ -14,9 +14,12 @@ the background density is computed for the same truncated kernel):
 
 so lambda_j is the activity (Bq) in voxel j and b the background rate (events/s): the map is on
 an absolute scale (within the share of a source's cones that the truncated core kernel claims).
-Nothing is stored: every iteration recomputes t_ij, one event at a time, keeping its support in a
-scratch buffer between the forward and the back projection (numba, events split in chunks that
-run in parallel, one back-projection buffer per chunk).
+The first iteration of a level computes t_ij one event at a time (numba, events split in chunks
+that run in parallel, one back-projection buffer per chunk). When the level's (events x voxels)
+float32 matrix fits in ``Mlem3dConfig.stored_rows_mb`` the rows are written into it whole and
+the other iterations stream it (contiguous SIMD loops: an update's cones cover 50-70 % of the
+room's voxels, so a dense row is smaller than an indexed sparse one); otherwise their non-zeros
+are stored, or, over the budget, every iteration recomputes them.
 
 Coarse to fine: start on a coarse grid over the bounds; after its iterations, split the voxels
 that hold ``refine_mass`` of the source activity (at most ``max_refined``) into 8 children
@@ -291,14 +294,16 @@ class StoredRows(NamedTuple):
     val: np.ndarray  # (nnz,) float32 t_ij, exactly as :func:`_dense_row` computed it
 
 
-COUNT, STORE = 1, 2  # _dense_pass modes besides 0: count each row's non-zeros, or store them
+# _dense_pass modes besides 0: count each row's non-zeros, store them (sparse), or keep each
+# row whole as row i of a dense (n, J) matrix
+COUNT, STORE, MATRIX = 1, 2, 3
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
+def _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows, matrix):
     """Chunk c's events of :func:`_dense_pass_py` (its own function: see :func:`_em_chunk`)."""
     nvox = vox.cx.size
-    t = np.empty(nvox, dtype=np.float32)
+    scratch = np.empty(nvox, dtype=np.float32)
     packed_idx = np.empty(nvox, dtype=np.int32)
     packed_val = np.empty(nvox, dtype=np.float32)
     b = buf.back[c]
@@ -306,6 +311,7 @@ def _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
     bb = 0.0
     lf = 0.0
     for i in range(buf.bounds[c], buf.bounds[c + 1]):
+        t = matrix[i] if mode == MATRIX else scratch  # MATRIX: the row is written in place
         fwd = ev.beta[i] * lam_bg + _dense_row(i, ev, vox, k, lam, t)
         if mode == COUNT:
             count = 0
@@ -333,12 +339,13 @@ def _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
     buf.logf[c] = lf
 
 
-def _dense_pass_py(ev, vox, k, lam, lam_bg, buf, mode, nnz, rows):
+def _dense_pass_py(ev, vox, k, lam, lam_bg, buf, mode, nnz, rows, matrix):
     """One MLEM iteration's projections (:func:`_dense_row` per event): back[c] += t_ij / f_i
     over chunk c's events. ``mode`` COUNT also writes each event's number of non-zero t_ij into
-    ``nnz``; STORE also writes them into ``rows`` (offsets from a COUNT pass)."""
+    ``nnz``; STORE also writes them into ``rows`` (offsets from a COUNT pass); MATRIX writes
+    event i's row into ``matrix[i]``."""
     for c in prange(buf.bounds.size - 1):
-        _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows)
+        _dense_chunk(c, ev, vox, k, lam, lam_bg, buf, mode, nnz, rows, matrix)
 
 
 _dense_pass = serial_and_parallel(_dense_pass_py, nogil=True, fastmath=True, error_model="numpy")
@@ -374,9 +381,46 @@ def _stored_pass_py(beta, rows, lam, lam_bg, buf):
 
 
 _stored_pass = serial_and_parallel(_stored_pass_py, nogil=True, fastmath=True, error_model="numpy")
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _matrix_chunk(c, beta, matrix, lam, lam_bg, buf):
+    """Chunk c's events of :func:`_matrix_pass_py`: contiguous rows, so both loops run in SIMD
+    lanes without gathers or scatters (the zeros cost a lane each, not a branch)."""
+    nvox = matrix.shape[1]
+    b = buf.back[c]
+    b[:] = 0.0
+    bb = 0.0
+    lf = 0.0
+    for i in range(buf.bounds[c], buf.bounds[c + 1]):
+        t = matrix[i]
+        s = 0.0
+        for j in range(nvox):
+            s += t[j] * lam[j]
+        fwd = beta[i] * lam_bg + s
+        if not (fwd > 1e-300):
+            continue
+        inv = 1.0 / fwd
+        for j in range(nvox):
+            b[j] += t[j] * inv
+        bb += beta[i] * inv
+        lf += math.log(fwd)
+    buf.back_bg[c] = bb
+    buf.logf[c] = lf
+
+
+def _matrix_pass_py(beta, matrix, lam, lam_bg, buf):
+    """:func:`_dense_pass_py` over the rows kept whole in ``matrix`` (n, J) float32."""
+    for c in prange(buf.bounds.size - 1):
+        _matrix_chunk(c, beta, matrix, lam, lam_bg, buf)
+
+
+_matrix_pass = serial_and_parallel(_matrix_pass_py, nogil=True, fastmath=True, error_model="numpy")
 _NO_ROWS = StoredRows(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32))
 _NO_NNZ = np.zeros(0, np.int64)
+_NO_MATRIX = np.zeros((0, 0), np.float32)
 STORED_BYTES_PER_PAIR = 8  # int32 index + float32 value
+MATRIX_BYTES_PER_PAIR = 4  # float32, zeros included
 
 
 @dataclass(frozen=True)
@@ -392,9 +436,12 @@ class Mlem3dConfig:
     # rows: "vector" (branch-free, SIMD, docs/performance.md) or "scalar" (the original loop,
     # kept as the reference the vector rows are tested against)
     kernel: str = "vector"
-    # the vector rows of a level are stored (sparse, exact) from its second iteration on when
-    # their non-zeros fit in this many MB; larger problems recompute the rows every iteration
+    # the vector rows of a level are stored (exact) when they fit in this many MB: whole, as a
+    # dense (events x voxels) float32 matrix written by the level's first iteration, or, when
+    # that does not fit (or ``stored_format`` is "sparse"), their non-zeros from the second
+    # iteration on; larger problems recompute the rows every iteration
     stored_rows_mb: float = 512.0
+    stored_format: str = "dense"  # "dense" (matrix if it fits, else sparse) or "sparse"
 
     def __post_init__(self) -> None:
         if not (0.01 <= self.coarse_voxel_m <= 5.0 and 0 <= self.levels <= 6):
@@ -409,6 +456,10 @@ class Mlem3dConfig:
             raise ValueError("stored_rows_mb must be in [0, 1e6]")
         if self.kernel not in ("vector", "scalar"):
             raise ValueError(f"kernel must be 'vector' or 'scalar', got {self.kernel!r}")
+        if self.stored_format not in ("dense", "sparse"):
+            raise ValueError(
+                f"stored_format must be 'dense' or 'sparse', got {self.stored_format!r}"
+            )
 
     @property
     def final_voxel_m(self) -> float:
@@ -604,9 +655,11 @@ class Mlem3d:
     def _passes(self, voxels, buf: EmBuffers, parallel: bool, iterations: int):
         """The projections of each iteration, as callables of (lam, lam_bg).
 
-        Vector rows: the first iteration counts each row's non-zeros; if they fit in
-        ``stored_rows_mb`` the second stores them and the rest read them back (the same t_ij,
-        an order of magnitude fewer operations), otherwise every iteration recomputes them."""
+        Vector rows: if the level's (events x voxels) float32 matrix fits in
+        ``stored_rows_mb``, the first iteration writes every row into it and the rest read it
+        back (the same t_ij, zeros included: streaming SIMD, no index). Otherwise the first
+        iteration counts each row's non-zeros; if they fit, the second stores them and the rest
+        read them back; otherwise every iteration recomputes them."""
         ev, k = self.events, self.constants
         if self.config.kernel == "scalar":
             em = _em_pass[parallel]
@@ -614,23 +667,36 @@ class Mlem3d:
                 yield lambda lam, lam_bg: em(ev, voxels, k, lam, lam_bg, buf)
             return
         dense = _dense_pass[parallel]
+        budget = self.config.stored_rows_mb * 1e6
+        n, nvox = self.data.n, voxels.cx.size
+        whole = n * nvox * MATRIX_BYTES_PER_PAIR <= budget and iterations >= 2
+        if self.config.stored_format == "dense" and whole:
+            matrix = np.empty((n, nvox), np.float32)
+            yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, MATRIX, _NO_NNZ,
+                                            _NO_ROWS, matrix)  # fmt: skip
+            stored = _matrix_pass[parallel]
+            for _ in range(iterations - 1):
+                yield lambda lam, lam_bg: stored(self.beta, matrix, lam, lam_bg, buf)
+            return
         if iterations < 3 or self.config.stored_rows_mb <= 0:
             for _ in range(iterations):
                 yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, 0, _NO_NNZ,
-                                                _NO_ROWS)  # fmt: skip
+                                                _NO_ROWS, _NO_MATRIX)  # fmt: skip
             return
-        nnz = np.zeros(self.data.n, dtype=np.int64)
-        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, COUNT, nnz, _NO_ROWS)
+        nnz = np.zeros(n, dtype=np.int64)
+        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, COUNT, nnz, _NO_ROWS,
+                                        _NO_MATRIX)  # fmt: skip
         total = int(nnz.sum())
-        if total * STORED_BYTES_PER_PAIR > self.config.stored_rows_mb * 1e6:
+        if total * STORED_BYTES_PER_PAIR > budget:
             for _ in range(iterations - 1):
                 yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, 0, _NO_NNZ,
-                                                _NO_ROWS)  # fmt: skip
+                                                _NO_ROWS, _NO_MATRIX)  # fmt: skip
             return
         offsets = np.zeros(nnz.size + 1, dtype=np.int64)
         np.cumsum(nnz, out=offsets[1:])
         rows = StoredRows(offsets, np.empty(total, np.int32), np.empty(total, np.float32))
-        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, STORE, _NO_NNZ, rows)
+        yield lambda lam, lam_bg: dense(ev, voxels, k, lam, lam_bg, buf, STORE, _NO_NNZ, rows,
+                                        _NO_MATRIX)  # fmt: skip
         stored = _stored_pass[parallel]
         for _ in range(iterations - 2):
             yield lambda lam, lam_bg: stored(self.beta, rows, lam, lam_bg, buf)
