@@ -216,3 +216,15 @@ def test_merged_trajectory_keeps_the_sensitivity(hits_and_poses):
     s_all = data.sensitivity(points)
     s_merged = with_merged_trajectory(data).sensitivity(points)
     assert np.max(np.abs(s_merged - s_all) / s_all) < 1e-5
+
+
+def test_float32_exp_of_the_vector_rows_holds_5e_6_over_the_kernels_range():
+    """The 3D rows' float32 exp (``_exp_neg``) against numpy's float64 exp on [-18, 0] (cutoff
+    <= 6 sigma): the documented 4.5e-6 bound, and 2.4e-6 on the default cutoff's range."""
+    from gamma_loc.mapping.mlem3d.mlem import _exp_neg
+
+    x = np.concatenate([np.linspace(-18.0, 0.0, 20_001), [-4.5, -1e-7, 0.0]]).astype(np.float32)
+    ours = np.array([_exp_neg(v) for v in x], dtype=np.float64)
+    err = np.abs(ours / np.exp(x.astype(np.float64)) - 1.0)
+    assert err.max() < 4.5e-6
+    assert err[x >= -4.5].max() < 2.4e-6

@@ -193,15 +193,20 @@ class DenseVoxels(NamedTuple):
 
 # exp(x) on the kernel's range x = -q / 2 in [-cutoff^2 / 2, 0] with multiplies and adds only, so
 # that the row loop vectorises (there is no SVML here: math.exp is a scalar libm call).
+_EXP_C = tuple(np.float32(1.0 / math.factorial(n)) for n in range(9))
+
+
 @njit(cache=True, fastmath=True, inline="always")
 def _exp_neg(x):
-    """exp(x) for x in [-18, 0] as (Taylor_8(x / 64))^64 in float64: relative error < 2e-9 over
-    the range, < 1e-13 at the default cutoff (x >= -4.5). In float32 the six squarings would
-    multiply the rounding by 64 (4e-6), the largest error of the float32 rows."""
-    y = x * (1.0 / 64.0)
-    p = 1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (
-        1.0 / 720.0 + y * (1.0 / 5040.0 + y * (1.0 / 40320.0))))))))  # fmt: skip
-    for _ in range(6):
+    """exp(x) for float32 x in [-18, 0] (cutoff <= 6) as (Taylor_8(x / 32))^32 in float32:
+    relative error < 2.4e-6 at the default cutoff (x >= -4.5), < 4.5e-6 over the range (measured
+    on 2e6 points). Float32 keeps the row loop in 8 lanes: the float64 form it replaced
+    ((Taylor_8(x / 64))^64, < 1e-13) ran in 4 lanes with two conversions per pair, a third of
+    the row's cost; the rows' own float32 rounding is ~1e-4 at the band edge."""
+    y = x * np.float32(1.0 / 32.0)
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = _EXP_C
+    p = c0 + y * (c1 + y * (c2 + y * (c3 + y * (c4 + y * (c5 + y * (c6 + y * (c7 + y * c8)))))))
+    for _ in range(5):
         p = p * p
     return p
 
@@ -278,7 +283,7 @@ def _dense_row(i, ev, vox, k, lam, t):
         g = area * (one - mr + half * mr * mr) * inv_rr2 * g_norm
         p = one / (one + kn_k * (one - c))
         kn = p * p * p + p - p * p * (one - c * c) if use_kn else one  # klein_nishina_ratio
-        ring = f32(_exp_neg(-0.5 * float(min(q, cut2)))) * math.sqrt(inv_var) * kn
+        ring = _exp_neg(-half * min(q, cut2)) * math.sqrt(inv_var) * kn
         t[j] = g * ring if keep else zero
     fwd = 0.0  # a second loop: a reduction in the loop above would keep it scalar
     for j in range(cx.size):
