@@ -135,7 +135,7 @@ def _seam_cones() -> ConeSet:
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("value_dtype", [np.float32, np.uint8])
+@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16, np.uint8])
 @pytest.mark.parametrize("resolution", [4.0, 2.0])
 def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     grid = SkyGrid.from_resolution(resolution)
@@ -144,8 +144,9 @@ def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     cones.axis[:4] = _unit([[0, 0, 1], [0, 0, -1], [-1, 1e-9, 0], [-1, -1e-9, 0.1]])
     cones.cos_theta[4:6] = np.cos([0.06, np.pi - 0.06])
     system = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
-    # uint8: 8-bit steps of the peak + a Chebyshev fit to 1e-3 of it; float32: fits to 1e-6
-    tolerance = 1e-5 if value_dtype is np.float32 else 0.01
+    # uint8: 8-bit steps of the peak + a Chebyshev fit to 1e-3 of it; float32: fits to 1e-6;
+    # uint16: those fits in steps of 1/65535 of the peak (rounded: 7.6e-6 at most)
+    tolerance = 0.01 if value_dtype is np.uint8 else 1e-5
     row_ptr, cols, vals = reference_system_matrix(cones, grid, 2.5)
     for i in range(len(cones)):
         ref = np.zeros(grid.size)
@@ -165,7 +166,7 @@ def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     assert system.nnz == pytest.approx(cols.size, rel=0.01)
 
 
-@pytest.mark.parametrize("value_dtype", [np.float32, np.uint8])
+@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16, np.uint8])
 def test_runs_from_the_count_pass_equal_runs_found_again(monkeypatch, value_dtype):
     """The fill copies the count pass's runs from scratch rows of RUNS_PER_ROW x rows per event
     and finds them again for events with more (or for all, past SCRATCH_RUNS_BYTES): the same
@@ -184,28 +185,40 @@ def test_runs_from_the_count_pass_equal_runs_found_again(monkeypatch, value_dtyp
             assert np.array_equal(getattr(full, name), getattr(other, name)), name
 
 
-def test_float32_blocks_cover_the_runs_at_the_seam():
-    """The float32 passes read values in blocks of PAD (blk_pix): rebuilt from its blocks, every
-    row equals the row rebuilt from its runs, pads zero (seam cones, poles)."""
+@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16])
+def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
+    """The float32 and uint16 passes read values in blocks of PAD (blk_pix): rebuilt from its
+    blocks, every row equals the row rebuilt from its runs, pads zero (seam cones, poles)."""
     grid = SkyGrid.from_resolution(2.0)
     cones = ConeSet.concatenate([_random_cones(40, 4), _seam_cones()])
     cones.axis[:2] = _unit([[0, 0, 1], [-1, 1e-9, 0]])
-    system = mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.float32)
+    system = mlem_mod.build_system_matrix(cones, grid, 2.0, True, value_dtype)
     pad = mlem_mod.PAD
     assert system.blk_pix.size * pad == system.vals.size
+    # uint16 block pixels where the grid fits (16,200 pixels here)
+    assert system.blk_pix.dtype == (np.uint16 if value_dtype is np.uint16 else np.int32)
     for i in range(len(cones)):
         row = np.zeros(grid.size + pad)
         for q in range(system.val_ptr[i] // pad, system.val_ptr[i + 1] // pad):
-            j = system.blk_pix[q]
-            row[j : j + pad] += system.vals[q * pad : (q + 1) * pad]
+            j = int(system.blk_pix[q])
+            row[j : j + pad] += system.vals[q * pad : (q + 1) * pad] * float(system.scale[i])
         assert np.array_equal(row[: grid.size], system.dense_row(i)), i
         assert not row[grid.size :].any()
+    if value_dtype is np.uint16:
+        # the int32 block pixels of grids too large for uint16: the same image
+        s = np.ones(grid.size, dtype=np.float32)
+        monkeypatch.setattr(mlem_mod, "SMALL_BLOCK_PIXELS", False)
+        wide = mlem_mod.build_system_matrix(cones, grid, 2.0, True, value_dtype)
+        assert wide.blk_pix.dtype == np.int32
+        assert np.array_equal(mlem_mod.mlem(wide, s, 5).image, mlem_mod.mlem(system, s, 5).image)
 
 
 def test_float32_mlem_equals_the_numpy_reference_per_pixel():
     """The float32 system matrix reconstructs the float model: every pixel of the image within
     1e-4 relative of the plain-numpy reference on the same cones (measured ~3e-6 on the
-    benchmark's 10,000 MC cones); the uint8 matrix only to ~1e-2 (kept as the old kernel)."""
+    benchmark's 10,000 MC cones); uint16 values only to ~4e-4 here (~5e-5 on the benchmark's
+    cones), so they are an option, not the default; the uint8 matrix to ~1e-2 (the old
+    kernel)."""
     grid = SkyGrid.from_resolution(2.0)
     rng = np.random.default_rng(8)
     src = _unit([0.55, -0.35, 0.76])
@@ -224,6 +237,12 @@ def test_float32_mlem_equals_the_numpy_reference_per_pixel():
     exact = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.float32), s, 30)
     rel = np.abs(exact.image.reshape(-1) - ref) / ref
     assert ref.min() > 0 and rel.max() < 1e-4, rel.max()
+    half = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.uint16), s, 30)
+    # uint16 (the option): close, but 30 iterations carry the same quantisation errors into
+    # each update, so some pixels miss 1e-4 (measured 3.2e-5 median, 3.9e-4 largest)
+    half_rel = np.abs(half.image.reshape(-1) - ref) / ref
+    assert np.median(half_rel) < 1e-4 and half_rel.max() < 2e-3, half_rel.max()
+    assert half_rel.max() > 10 * rel.max()  # the uint16 values, not the float32 ones
     old = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.uint8), s, 30)
     old_rel = np.abs(old.image.reshape(-1) - ref) / ref
     assert old_rel.max() > 1e-4 and np.median(old_rel) < 0.02  # quantised: close, not equal

@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from gamma_loc.imaging.cones import ConeSet
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
-from gamma_loc.imaging.simd import LANES, axpy8, mul8
+from gamma_loc.imaging.simd import LANES, at, axpy8, mul8
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.jit import serial_and_parallel
 
@@ -499,8 +499,8 @@ def _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef):
 
 @njit(cache=True)
 def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                  sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals):  # fmt: skip
-    """Float32 kernel values of event i's runs (see EXACT_DEGREE)."""
+                  sin_az, cols, seg_ptr, seg_pix, seg_len, vals, p0):  # fmt: skip
+    """Float32 kernel values of event i's runs (see EXACT_DEGREE), written from vals[p0]."""
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     th = math.acos(min(1.0, max(-1.0, cos_t[i])))
     sg = sigma[i]
@@ -530,7 +530,7 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
     inv_half = 2.0 / (hi - lo) if hi > lo else 0.0
     mid = 0.5 * (hi + lo)
     coef = _as_tuple(mono)
-    p = val_ptr[i]
+    p = p0
     for s in range(seg_ptr[i], seg_ptr[i + 1]):
         j0 = seg_pix[s]
         n = seg_len[s]
@@ -585,11 +585,43 @@ def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, c
         _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
                  seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                      sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, vals, val_ptr[i])  # fmt: skip
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
+
+
+@njit(cache=True, inline="always")
+def _quantise(exact, vals, p0, qmax):
+    """vals[p0 : p0 + exact.size] = exact in steps of its largest value / qmax, rounded;
+    returns the step (the event's scale)."""
+    peak = np.float32(0.0)
+    for k in range(exact.size):
+        peak = max(peak, exact[k])
+    if not (peak > 0.0):
+        return 0.0
+    per = np.float32(qmax) / peak
+    for k in range(exact.size):
+        vals[p0 + k] = np.uint16(min(np.float32(qmax), exact[k] * per + np.float32(0.5)))
+    return peak / qmax
+
+
+def _fill_exact_q16_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                       sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, scale, blk_pix,
+                       tmp_pix, tmp_len, cap):  # fmt: skip
+    """_fill_exact_py into uint16 values: each event's float32 values (a row in L1, zero in the
+    pads) quantised to 1/65535 of its largest one."""
+    qmax = 65535.0
+    for i in prange(cos_t.size):
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
+        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
+        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        scale[i] = _quantise(exact, vals, val_ptr[i], qmax)
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
 _fill_exact = serial_and_parallel(_fill_exact_py, nogil=True)
+_fill_exact_q16 = serial_and_parallel(_fill_exact_q16_py, nogil=True)
 
 
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
@@ -633,7 +665,13 @@ BUILD_CHUNK = 64
 # model to ~3e-6, and its passes run over blocks of PAD values (simd.py): 0.86 CPU-s for 30
 # iterations against 1.23 for loops per run (docs/performance.md); uint8 keeps the run loops.
 VALUE_DTYPE = np.float32
-VALUE_DTYPES = (np.uint8, np.float32)
+VALUE_DTYPES = (np.uint8, np.uint16, np.float32)
+# uint16 (an option): the float32 values quantised to 1/65535 of each event's largest, read in
+# the same blocks (half the values' stream; block pixels uint16 too where the grid fits): 30
+# iterations 0.71 against 0.84 CPU-s, build 0.37 against 0.47 (load 8). Not the default: the
+# 30 iterations carry the same rounding into every update, and the image misses 1e-4 relative
+# of the float model (4.5e-5 on the benchmark's cones, 3.9e-4 on test_imaging_core's).
+SMALL_BLOCK_PIXELS = True
 
 
 def build_system_matrix(
@@ -688,6 +726,17 @@ def build_system_matrix(
                                       tmp_pix, tmp_len, cap)  # fmt: skip
         ones = np.ones(n, dtype=np.float32)
         return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
+    if value_dtype is np.uint16:
+        small = SMALL_BLOCK_PIXELS and grid.size + PAD <= np.iinfo(np.uint16).max
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
+        if n:
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact_q16[parallel](axis, cos_t, sigma, energy, cutoff,
+                                          bool(klein_nishina), *geo, seg_ptr, val_ptr, seg_pix,
+                                          seg_len, vals, scale, blk_pix, tmp_pix, tmp_len,
+                                          cap)  # fmt: skip
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals,
+                            scale.astype(np.float32), blk_pix)  # fmt: skip
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
@@ -757,7 +806,7 @@ def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch
             q0 = val_ptr[i] // PAD
             q1 = val_ptr[i + 1] // PAD
             for q in range(q0, q1):
-                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, blk_pix[q])
+                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, at(blk_pix, q))
             f = np.float32(0.0)
             for k in range(PAD * (q1 - q0)):
                 f += prod[k]
@@ -766,7 +815,7 @@ def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch
                 continue
             w = np.float32(1.0) / f
             for q in range(q0, q1):
-                axpy8(b, blk_pix[q], vals, PAD * q, w)
+                axpy8(b, at(blk_pix, q), vals, PAD * q, w)
 
 
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
@@ -856,7 +905,7 @@ def mlem(
     inv_s = np.concatenate([inv_s, np.zeros(PAD, np.float32)])
     image = (lam * s).astype(np.float32)
     parallel = system.nnz >= PARALLEL_MIN_NNZ and numba.get_num_threads() > 1
-    if system.vals.dtype == np.float32:
+    if system.blk_pix is not None:
         scratch_len = int(row_nnz.max())
 
         def em_pass(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):

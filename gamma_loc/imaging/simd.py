@@ -4,7 +4,10 @@ numba compiles with LLVM's SLP vectoriser off, and its loop vectoriser turns a s
 variable length into a vector loop plus two epilogues whose exits mispredict on every run: in the
 sky MLEM passes that per-run overhead, not the matrix stream, was the cost. These helpers emit one
 unaligned 8-wide load / multiply / store each, so a loop over fixed blocks of 8 values is a
-straight vector loop. No bounds checks: the callers keep every block inside its arrays.
+straight vector loop. The matrix operand ``a`` may be float32 or uint16 (stored values in steps
+of the event's peak: half the memory stream; converted to float32 in registers). Offsets may be
+any integer type (unsigned ones are zero-extended: uint16 block pixels). No bounds checks: the
+callers keep every block inside its arrays.
 """
 
 from __future__ import annotations
@@ -15,30 +18,55 @@ from numba.extending import intrinsic
 
 LANES = 8
 _V8 = ir.VectorType(ir.FloatType(), LANES)
+_V8_U16 = ir.VectorType(ir.IntType(16), LANES)
 _FAST = ("fast",)
 
 
-def _block_ptr(context, builder, array_type, array, index):
+def _block_ptr(context, builder, array_type, array, index, index_type, vector):
     data = context.make_array(array_type)(context, builder, array).data
-    return builder.bitcast(builder.gep(data, [index], inbounds=True), _V8.as_pointer())
+    offset = context.cast(builder, index, index_type, types.intp)
+    return builder.bitcast(builder.gep(data, [offset], inbounds=True), vector.as_pointer())
 
 
-def _check(*arrays) -> None:
+def _load_values(context, builder, array_type, array, index, index_type):
+    """Eight values of ``array`` from ``index`` as <8 x float> (uint16 converted)."""
+    if array_type.dtype == types.uint16:
+        ptr = _block_ptr(context, builder, array_type, array, index, index_type, _V8_U16)
+        return builder.uitofp(builder.load(ptr, align=2), _V8)
+    ptr = _block_ptr(context, builder, array_type, array, index, index_type, _V8)
+    return builder.load(ptr, align=4)
+
+
+def _check(arrays, values=None) -> None:
     for a in arrays:
         if not (isinstance(a, types.Array) and a.ndim == 1 and a.dtype == types.float32):
             raise TypeError(f"simd helpers take 1-d float32 arrays, not {a}")
+    if values is not None and not (
+        isinstance(values, types.Array)
+        and values.ndim == 1
+        and values.dtype in (types.float32, types.uint16)
+    ):
+        raise TypeError(f"simd matrix values must be 1-d float32 or uint16, not {values}")
+
+
+def _check_offsets(*offsets) -> None:
+    for o in offsets:
+        if not isinstance(o, types.Integer):
+            raise TypeError(f"simd offsets must be integers, not {o}")
 
 
 @intrinsic
 def mul8(typingctx, out, o, a, ia, b, ib):
-    """out[o:o+8] = a[ia:ia+8] * b[ib:ib+8]."""
-    _check(out, a, b)
+    """out[o:o+8] = a[ia:ia+8] * b[ib:ib+8] (a float32 or uint16)."""
+    _check((out, b), a)
+    _check_offsets(o, ia, ib)
 
     def codegen(context, builder, sig, args):
-        po = _block_ptr(context, builder, sig.args[0], args[0], args[1])
-        pa = _block_ptr(context, builder, sig.args[2], args[2], args[3])
-        pb = _block_ptr(context, builder, sig.args[4], args[4], args[5])
-        product = builder.fmul(builder.load(pa, align=4), builder.load(pb, align=4), flags=_FAST)
+        t = sig.args
+        po = _block_ptr(context, builder, t[0], args[0], args[1], t[1], _V8)
+        va = _load_values(context, builder, t[2], args[2], args[3], t[3])
+        pb = _block_ptr(context, builder, t[4], args[4], args[5], t[5], _V8)
+        product = builder.fmul(va, builder.load(pb, align=4), flags=_FAST)
         builder.store(product, po, align=4)
         return context.get_dummy_value()
 
@@ -47,19 +75,37 @@ def mul8(typingctx, out, o, a, ia, b, ib):
 
 @intrinsic
 def axpy8(typingctx, out, o, a, ia, w):
-    """out[o:o+8] += a[ia:ia+8] * w (w a float32 scalar)."""
-    _check(out, a)
+    """out[o:o+8] += a[ia:ia+8] * w (a float32 or uint16, w a float32 scalar)."""
+    _check((out,), a)
+    _check_offsets(o, ia)
     if w != types.float32:
         raise TypeError(f"axpy8 takes a float32 weight, not {w}")
 
     def codegen(context, builder, sig, args):
-        po = _block_ptr(context, builder, sig.args[0], args[0], args[1])
-        pa = _block_ptr(context, builder, sig.args[2], args[2], args[3])
+        t = sig.args
+        po = _block_ptr(context, builder, t[0], args[0], args[1], t[1], _V8)
+        va = _load_values(context, builder, t[2], args[2], args[3], t[3])
         splat = ir.Constant(_V8, ir.Undefined)
         for k in range(LANES):
             splat = builder.insert_element(splat, args[4], ir.Constant(ir.IntType(32), k))
-        scaled = builder.fmul(builder.load(pa, align=4), splat, flags=_FAST)
+        scaled = builder.fmul(va, splat, flags=_FAST)
         builder.store(builder.fadd(builder.load(po, align=4), scaled, flags=_FAST), po, align=4)
         return context.get_dummy_value()
 
     return types.void(out, o, a, ia, w), codegen
+
+
+@intrinsic
+def at(typingctx, array, index):
+    """array[index] without numba's negative-index wrap (a sign test and a select per load in
+    the block loops: about half their scalar instructions) and without a bounds check."""
+    if not (isinstance(array, types.Array) and array.ndim == 1):
+        raise TypeError(f"at takes a 1-d array, not {array}")
+    _check_offsets(index)
+
+    def codegen(context, builder, sig, args):
+        data = context.make_array(sig.args[0])(context, builder, args[0]).data
+        offset = context.cast(builder, args[1], sig.args[1], types.intp)
+        return builder.load(builder.gep(data, [offset], inbounds=True))
+
+    return array.dtype(array, index), codegen

@@ -134,6 +134,9 @@ def run(quick: bool) -> BenchResult:
     matrix_mb = result["bytes"] / 1e6
     t_old = median_time(lambda: ours(np.uint8), repeats=1 if quick else 3, warmup=1)
     cpu_old = sum(result["cpu"])
+    # uint16 values (half the stream; an option, not the default: see the note's error)
+    t_half = median_time(lambda: ours(np.uint16), repeats=1 if quick else 3, warmup=1)
+    cpu_half = result["cpu"]
 
     t0 = time.perf_counter()
     row_ptr, cols, vals = reference_system_matrix(cones, grid, cutoff)
@@ -147,7 +150,7 @@ def run(quick: bool) -> BenchResult:
     t_ref = t_build + ITERATIONS * t_iter
 
     rel = {}
-    for value_dtype in (np.float32, np.uint8):
+    for value_dtype in (np.float32, np.uint16, np.uint8):
         ours(value_dtype, ref_iters)
         rel[value_dtype] = float(np.max(np.abs(result["image"] - ref_image) / ref_image))
     note = (
@@ -156,11 +159,13 @@ def run(quick: bool) -> BenchResult:
         f"block pixels), numba threads {numba.get_num_threads()}, one run: CPU-s (all threads) "
         f"{cpu_build:.2f} build + {cpu_iter:.2f} iterations, wall {wall_build:.2f} + "
         f"{wall_iter:.2f} s, load average {os.getloadavg()[0]:.1f}; old uint8 kernel "
-        f"{t_old:.2f} s ({cpu_old:.2f} CPU-s); both timings include the system matrix "
+        f"{t_old:.2f} s ({cpu_old:.2f} CPU-s); uint16 values {t_half:.2f} s ({cpu_half[0]:.2f} + "
+        f"{cpu_half[1]:.2f} CPU-s); both timings include the system matrix "
         f"(reference: {t_build:.2f} s build + {t_iter:.3f} s/iteration"
         + (f", {ref_iters} iterations scaled to {ITERATIONS}" if ref_iters != ITERATIONS else "")
         + f"); largest per-pixel relative difference from the reference after {ref_iters} "
-        f"iterations: {rel[np.float32]:.1e} (uint8 kernel {rel[np.uint8]:.1e})"
+        f"iterations: {rel[np.float32]:.1e} (uint16 {rel[np.uint16]:.1e}, uint8 kernel "
+        f"{rel[np.uint8]:.1e})"
     )
     return BenchResult(
         name=NAME, value=t_ours, unit="s", reference_value=t_ref, target=TARGET_S, note=note
