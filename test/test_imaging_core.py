@@ -195,8 +195,7 @@ def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
     system = mlem_mod.build_system_matrix(cones, grid, 2.0, True, value_dtype)
     pad = mlem_mod.PAD
     assert system.blk_pix.size * pad == system.vals.size
-    # uint16 block pixels where the grid fits (16,200 pixels here)
-    assert system.blk_pix.dtype == (np.uint16 if value_dtype is np.uint16 else np.int32)
+    assert system.blk_pix.dtype == np.uint16  # where the grid fits (16,200 pixels here)
     for i in range(len(cones)):
         row = np.zeros(grid.size + pad)
         for q in range(system.val_ptr[i] // pad, system.val_ptr[i + 1] // pad):
@@ -204,13 +203,12 @@ def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
             row[j : j + pad] += system.vals[q * pad : (q + 1) * pad] * float(system.scale[i])
         assert np.array_equal(row[: grid.size], system.dense_row(i)), i
         assert not row[grid.size :].any()
-    if value_dtype is np.uint16:
-        # the int32 block pixels of grids too large for uint16: the same image
-        s = np.ones(grid.size, dtype=np.float32)
-        monkeypatch.setattr(mlem_mod, "SMALL_BLOCK_PIXELS", False)
-        wide = mlem_mod.build_system_matrix(cones, grid, 2.0, True, value_dtype)
-        assert wide.blk_pix.dtype == np.int32
-        assert np.array_equal(mlem_mod.mlem(wide, s, 5).image, mlem_mod.mlem(system, s, 5).image)
+    # the int32 block pixels of grids too large for uint16: the same image
+    s = np.ones(grid.size, dtype=np.float32)
+    monkeypatch.setattr(mlem_mod, "SMALL_BLOCK_PIXELS", False)
+    wide = mlem_mod.build_system_matrix(cones, grid, 2.0, True, value_dtype)
+    assert wide.blk_pix.dtype == np.int32
+    assert np.array_equal(mlem_mod.mlem(wide, s, 5).image, mlem_mod.mlem(system, s, 5).image)
 
 
 def test_float32_mlem_equals_the_numpy_reference_per_pixel():

@@ -56,8 +56,9 @@ class SystemMatrix:
     val_ptr: np.ndarray  # (n + 1,) int64
     vals: np.ndarray  # (stored,) uint8 (VALUE_DTYPE), t_ij / scale_i, zero in the pads
     scale: np.ndarray  # (n,) float32, t_ij = vals * scale_i
-    # float32 values: first pixel of each block of PAD stored values (vals[PAD q : PAD q + PAD]
-    # covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD onwards
+    # float32 / uint16 values: first pixel of each block of PAD stored values (vals[PAD q :
+    # PAD q + PAD] covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD
+    # onwards; uint16 where the grid fits, else int32
     blk_pix: np.ndarray | None = None
 
     @property
@@ -667,11 +668,11 @@ BUILD_CHUNK = 64
 VALUE_DTYPE = np.float32
 VALUE_DTYPES = (np.uint8, np.uint16, np.float32)
 # uint16 (an option): the float32 values quantised to 1/65535 of each event's largest, read in
-# the same blocks (half the values' stream; block pixels uint16 too where the grid fits): 30
+# the same blocks (half the values' stream): 30
 # iterations 0.71 against 0.84 CPU-s, build 0.37 against 0.47 (load 8). Not the default: the
 # 30 iterations carry the same rounding into every update, and the image misses 1e-4 relative
 # of the float model (4.5e-5 on the benchmark's cones, 3.9e-4 on test_imaging_core's).
-SMALL_BLOCK_PIXELS = True
+SMALL_BLOCK_PIXELS = True  # uint16 block pixels where the grid fits (either value type)
 
 
 def build_system_matrix(
@@ -717,8 +718,10 @@ def build_system_matrix(
     seg_len = np.zeros(seg_ptr[-1], dtype=np.int32)
     vals = np.zeros(val_ptr[-1], dtype=value_dtype)
     scale = np.zeros(n, dtype=np.float64)
+    # block pixels as uint16 where the grid (and its pad) fits: 5 % less to read per pass
+    small = SMALL_BLOCK_PIXELS and grid.size + PAD <= np.iinfo(np.uint16).max
     if value_dtype is np.float32:
-        blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
         if n:
             with numba.parallel_chunksize(BUILD_CHUNK):
                 _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina),
@@ -727,7 +730,6 @@ def build_system_matrix(
         ones = np.ones(n, dtype=np.float32)
         return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
     if value_dtype is np.uint16:
-        small = SMALL_BLOCK_PIXELS and grid.size + PAD <= np.iinfo(np.uint16).max
         blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
         if n:
             with numba.parallel_chunksize(BUILD_CHUNK):
