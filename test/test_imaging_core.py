@@ -135,7 +135,7 @@ def _seam_cones() -> ConeSet:
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16, np.uint8])
+@pytest.mark.parametrize("value_dtype", [np.float32, mlem_mod.Uint24, np.uint16, np.uint8])
 @pytest.mark.parametrize("resolution", [4.0, 2.0])
 def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     grid = SkyGrid.from_resolution(resolution)
@@ -166,7 +166,7 @@ def test_system_matrix_matches_a_dense_numpy_model(value_dtype, resolution):
     assert system.nnz == pytest.approx(cols.size, rel=0.01)
 
 
-@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16, np.uint8])
+@pytest.mark.parametrize("value_dtype", [np.float32, mlem_mod.Uint24, np.uint16, np.uint8])
 def test_runs_from_the_count_pass_equal_runs_found_again(monkeypatch, value_dtype):
     """The fill copies the count pass's runs from scratch rows of RUNS_PER_ROW x rows per event
     and finds them again for events with more (or for all, past SCRATCH_RUNS_BYTES): the same
@@ -181,14 +181,15 @@ def test_runs_from_the_count_pass_equal_runs_found_again(monkeypatch, value_dtyp
     monkeypatch.setattr(mlem_mod, "SCRATCH_RUNS_BYTES", 0)
     again = mlem_mod.build_system_matrix(cones, grid, 2.5, True, value_dtype)
     for other in (partly, again):
-        for name in ("seg_ptr", "seg_pix", "seg_len", "val_ptr", "vals", "scale"):
+        for name in ("seg_ptr", "seg_pix", "seg_len", "val_ptr", "vals", "scale", "vals_lo"):
             assert np.array_equal(getattr(full, name), getattr(other, name)), name
 
 
-@pytest.mark.parametrize("value_dtype", [np.float32, np.uint16])
+@pytest.mark.parametrize("value_dtype", [np.float32, mlem_mod.Uint24, np.uint16])
 def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
-    """The float32 and uint16 passes read values in blocks of PAD (blk_pix): rebuilt from its
-    blocks, every row equals the row rebuilt from its runs, pads zero (seam cones, poles)."""
+    """The block passes (float32, 24- and 16-bit values) read values in blocks of PAD
+    (blk_pix): rebuilt from its blocks, every row equals the row rebuilt from its runs, pads zero
+    (seam cones, poles)."""
     grid = SkyGrid.from_resolution(2.0)
     cones = ConeSet.concatenate([_random_cones(40, 4), _seam_cones()])
     cones.axis[:2] = _unit([[0, 0, 1], [-1, 1e-9, 0]])
@@ -200,7 +201,8 @@ def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
         row = np.zeros(grid.size + pad)
         for q in range(system.val_ptr[i] // pad, system.val_ptr[i + 1] // pad):
             j = int(system.blk_pix[q])
-            row[j : j + pad] += system.vals[q * pad : (q + 1) * pad] * float(system.scale[i])
+            values = system.stored_values(q * pad, (q + 1) * pad)
+            row[j : j + pad] += values * float(system.scale[i])
         assert np.array_equal(row[: grid.size], system.dense_row(i)), i
         assert not row[grid.size :].any()
     # the int32 block pixels of grids too large for uint16: the same image
@@ -214,9 +216,9 @@ def test_value_blocks_cover_the_runs_at_the_seam(monkeypatch, value_dtype):
 def test_float32_mlem_equals_the_numpy_reference_per_pixel():
     """The float32 system matrix reconstructs the float model: every pixel of the image within
     1e-4 relative of the plain-numpy reference on the same cones (measured ~3e-6 on the
-    benchmark's 10,000 MC cones); uint16 values only to ~4e-4 here (~5e-5 on the benchmark's
-    cones), so they are an option, not the default; the uint8 matrix to ~1e-2 (the old
-    kernel)."""
+    benchmark's 10,000 MC cones); 24-bit values (Uint24) too. uint16 values only to ~4e-4 here
+    (~5e-5 on the benchmark's cones), so they are an option, not the default; the uint8 matrix
+    to ~1e-2 (the old kernel)."""
     grid = SkyGrid.from_resolution(2.0)
     rng = np.random.default_rng(8)
     src = _unit([0.55, -0.35, 0.76])
@@ -236,6 +238,11 @@ def test_float32_mlem_equals_the_numpy_reference_per_pixel():
     rel = np.abs(exact.image.reshape(-1) - ref) / ref
     assert ref.min() > 0 and rel.max() < 1e-4, rel.max()
     half = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, np.uint16), s, 30)
+    words = mlem_mod.mlem(mlem_mod.build_system_matrix(cones, grid, 2.0, True, mlem_mod.Uint24),
+                          s, 30)  # fmt: skip
+    words_rel = np.abs(words.image.reshape(-1) - ref) / ref
+    assert words_rel.max() < 1e-4, words_rel.max()
+    assert not np.array_equal(words.image, exact.image)  # the 24-bit words, not float32
     # uint16 (the option): close, but 30 iterations carry the same quantisation errors into
     # each update, so some pixels miss 1e-4 (measured 3.2e-5 median, 3.9e-4 largest)
     half_rel = np.abs(half.image.reshape(-1) - ref) / ref

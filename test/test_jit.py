@@ -62,7 +62,7 @@ def test_parallel_build_runs_on_two_threads_after_the_serial_one_was_cached(tmp_
     "module, names",
     [
         ("gamma_loc.imaging.mlem", ["_em_pass", "_em_pass_float", "_fill_exact", "_fill_exact_q16",
-                                    "_count_all", "_fill_all"]),
+                                    "_fill_exact_q24", "_count_all", "_fill_all"]),
         ("gamma_loc.system_model.near_field", ["_epv", "_ts"]),
         ("gamma_loc.mapping.mlem3d.mlem", ["_em_pass", "_dense_pass", "_stored_pass"]),
     ],

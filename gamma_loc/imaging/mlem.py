@@ -60,6 +60,8 @@ class SystemMatrix:
     # PAD q + PAD] covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD
     # onwards; uint16 where the grid fits, else int32
     blk_pix: np.ndarray | None = None
+    # Uint24 values: vals holds each value's high 16 bits, vals_lo its low 8
+    vals_lo: np.ndarray | None = None
 
     @property
     def events(self) -> int:
@@ -74,6 +76,17 @@ class SystemMatrix:
     def stored(self) -> int:
         return int(self.vals.size)
 
+    def stored_values(self, a: int, b: int) -> np.ndarray:
+        """Stored values a:b as float64 (in units of the event's scale)."""
+        if self.vals_lo is None:
+            return self.vals[a:b].astype(np.float64)
+        return self.vals[a:b] * 256.0 + self.vals_lo[a:b]
+
+    @property
+    def pass_values(self):
+        """What the block passes read: the values, or the (high, low) pair of Uint24."""
+        return self.vals if self.vals_lo is None else (self.vals, self.vals_lo)
+
     def row_nnz(self) -> np.ndarray:
         return np.diff(self.val_ptr)
 
@@ -83,7 +96,7 @@ class SystemMatrix:
         p = self.val_ptr[i]
         for s in range(self.seg_ptr[i], self.seg_ptr[i + 1]):
             j0, n = self.seg_pix[s], self.seg_len[s]
-            out[j0 : j0 + n] = self.vals[p : p + n] * float(self.scale[i])
+            out[j0 : j0 + n] = self.stored_values(p, p + n) * float(self.scale[i])
             p += (n + PAD - 1) // PAD * PAD
         return out
 
@@ -591,6 +604,27 @@ def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, c
 
 
 @njit(cache=True, inline="always")
+def _quantise24(exact, high, low, p0):
+    """_quantise to 24-bit words (high 16 bits in ``high``, low 8 in ``low``), rounded in
+    float64 (a float32 product has a whole step of error at 2^24)."""
+    peak = np.float32(0.0)
+    for k in range(exact.size):
+        peak = max(peak, exact[k])
+    if not (peak > 0.0):
+        for k in range(exact.size):
+            high[p0 + k] = 0
+            low[p0 + k] = 0
+        return 0.0
+    qmax = float(UINT24_MAX)
+    per = qmax / float(peak)
+    for k in range(exact.size):
+        word = np.uint32(min(qmax, float(exact[k]) * per + 0.5))
+        high[p0 + k] = np.uint16(word >> 8)
+        low[p0 + k] = np.uint8(word & 255)
+    return float(peak) / qmax
+
+
+@njit(cache=True, inline="always")
 def _quantise(exact, vals, p0, qmax):
     """vals[p0 : p0 + exact.size] = exact in steps of its largest value / qmax, rounded;
     returns the step (the event's scale)."""
@@ -621,8 +655,23 @@ def _fill_exact_q16_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_e
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
+def _fill_exact_q24_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                       sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, high, low, scale,
+                       blk_pix, tmp_pix, tmp_len, cap):  # fmt: skip
+    """_fill_exact_q16_py into 24-bit words (Uint24)."""
+    for i in prange(cos_t.size):
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
+        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
+        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        scale[i] = _quantise24(exact, high, low, val_ptr[i])
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
+
+
 _fill_exact = serial_and_parallel(_fill_exact_py, nogil=True)
 _fill_exact_q16 = serial_and_parallel(_fill_exact_q16_py, nogil=True)
+_fill_exact_q24 = serial_and_parallel(_fill_exact_q24_py, nogil=True)
 
 
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
@@ -665,8 +714,22 @@ BUILD_CHUNK = 64
 # and up to 0.2 relative in faint pixels. float32 (EXACT_DEGREE fits): the image equals the float
 # model to ~3e-6, and its passes run over blocks of PAD values (simd.py): 0.86 CPU-s for 30
 # iterations against 1.23 for loops per run (docs/performance.md); uint8 keeps the run loops.
-VALUE_DTYPE = np.float32
-VALUE_DTYPES = (np.uint8, np.uint16, np.float32)
+# Uint24 (the default): the float32 values as 24-bit words per event, read in the same blocks:
+# 3/4 of the stream, the image within ~2e-6 of float32's.
+
+
+class Uint24:
+    """``value_dtype`` of 24-bit stored values: each event's float32 values in steps of
+    1/(2^24 - 1) of its largest (a uint16 high and a uint8 low array, read as one word per value
+    in the block passes, exact in float32). 3/4 of float32's stream, and the image stays within
+    ~1e-6 of float32's (its steps are float32's own rounding near the peak)."""
+
+
+UINT24_MAX = (1 << 24) - 1
+# Uint24 by default: 30 iterations 0.735 against 0.815 CPU-s, build 0.366 against 0.382 (A/B,
+# 5 pairs, load 9); the image within 2e-6 of float32's on the benchmark's cones
+VALUE_DTYPE = Uint24
+VALUE_DTYPES = (np.uint8, np.uint16, Uint24, np.float32)
 # uint16 (an option): the float32 values quantised to 1/65535 of each event's largest, read in
 # the same blocks (half the values' stream): 30
 # iterations 0.71 against 0.84 CPU-s, build 0.37 against 0.47 (load 8). Not the default: the
@@ -716,7 +779,7 @@ def build_system_matrix(
     np.cumsum(nval, out=val_ptr[1:])
     seg_pix = np.zeros(seg_ptr[-1], dtype=np.int32)
     seg_len = np.zeros(seg_ptr[-1], dtype=np.int32)
-    vals = np.zeros(val_ptr[-1], dtype=value_dtype)
+    vals = np.zeros(val_ptr[-1], dtype=np.uint16 if value_dtype is Uint24 else value_dtype)
     scale = np.zeros(n, dtype=np.float64)
     # block pixels as uint16 where the grid (and its pad) fits: 5 % less to read per pass
     small = SMALL_BLOCK_PIXELS and grid.size + PAD <= np.iinfo(np.uint16).max
@@ -729,6 +792,17 @@ def build_system_matrix(
                                       tmp_pix, tmp_len, cap)  # fmt: skip
         ones = np.ones(n, dtype=np.float32)
         return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
+    if value_dtype is Uint24:
+        low = np.empty(vals.size, dtype=np.uint8)
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
+        if n:
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact_q24[parallel](axis, cos_t, sigma, energy, cutoff,
+                                          bool(klein_nishina), *geo, seg_ptr, val_ptr, seg_pix,
+                                          seg_len, vals, low, scale, blk_pix, tmp_pix, tmp_len,
+                                          cap)  # fmt: skip
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals,
+                            scale.astype(np.float32), blk_pix, low)  # fmt: skip
     if value_dtype is np.uint16:
         blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
         if n:
@@ -911,8 +985,8 @@ def mlem(
         scratch_len = int(row_nnz.max())
 
         def em_pass(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
-            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, vals, bounds, back,
-                                     scratch_len)  # fmt: skip
+            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, system.pass_values,
+                                     bounds, back, scratch_len)  # fmt: skip
     else:
         em_pass = _em_pass[parallel]
     chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1

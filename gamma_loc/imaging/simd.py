@@ -4,8 +4,9 @@ numba compiles with LLVM's SLP vectoriser off, and its loop vectoriser turns a s
 variable length into a vector loop plus two epilogues whose exits mispredict on every run: in the
 sky MLEM passes that per-run overhead, not the matrix stream, was the cost. These helpers emit one
 unaligned 8-wide load / multiply / store each, so a loop over fixed blocks of 8 values is a
-straight vector loop. The matrix operand ``a`` may be float32 or uint16 (stored values in steps
-of the event's peak: half the memory stream; converted to float32 in registers). Offsets may be
+straight vector loop. The matrix operand ``a`` may be float32, uint16, or a (uint16, uint8) pair
+of arrays holding 24-bit words (stored values in steps of the event's peak: half or three
+quarters of the memory stream; converted to float32 in registers). Offsets may be
 any integer type (unsigned ones are zero-extended: uint16 block pixels). No bounds checks: the
 callers keep every block inside its arrays.
 """
@@ -19,6 +20,8 @@ from numba.extending import intrinsic
 LANES = 8
 _V8 = ir.VectorType(ir.FloatType(), LANES)
 _V8_U16 = ir.VectorType(ir.IntType(16), LANES)
+_V8_U8 = ir.VectorType(ir.IntType(8), LANES)
+_V8_I32 = ir.VectorType(ir.IntType(32), LANES)
 _FAST = ("fast",)
 
 
@@ -29,7 +32,20 @@ def _block_ptr(context, builder, array_type, array, index, index_type, vector):
 
 
 def _load_values(context, builder, array_type, array, index, index_type):
-    """Eight values of ``array`` from ``index`` as <8 x float> (uint16 converted)."""
+    """Eight values of ``array`` from ``index`` as <8 x float> (uint16 converted; a (uint16,
+    uint8) pair of arrays is one 24-bit word per value, high and low, exact in float32)."""
+    if isinstance(array_type, types.BaseTuple):
+        high_type, low_type = array_type.types
+        high = builder.extract_value(array, 0)
+        low = builder.extract_value(array, 1)
+        ph = _block_ptr(context, builder, high_type, high, index, index_type, _V8_U16)
+        pl = _block_ptr(context, builder, low_type, low, index, index_type, _V8_U8)
+        shift = ir.Constant(_V8_I32, [ir.Constant(ir.IntType(32), 8)] * LANES)
+        word = builder.or_(
+            builder.shl(builder.zext(builder.load(ph, align=2), _V8_I32), shift),
+            builder.zext(builder.load(pl, align=1), _V8_I32),
+        )
+        return builder.sitofp(word, _V8)
     if array_type.dtype == types.uint16:
         ptr = _block_ptr(context, builder, array_type, array, index, index_type, _V8_U16)
         return builder.uitofp(builder.load(ptr, align=2), _V8)
@@ -41,12 +57,23 @@ def _check(arrays, values=None) -> None:
     for a in arrays:
         if not (isinstance(a, types.Array) and a.ndim == 1 and a.dtype == types.float32):
             raise TypeError(f"simd helpers take 1-d float32 arrays, not {a}")
-    if values is not None and not (
-        isinstance(values, types.Array)
-        and values.ndim == 1
-        and values.dtype in (types.float32, types.uint16)
-    ):
-        raise TypeError(f"simd matrix values must be 1-d float32 or uint16, not {values}")
+    if values is None:
+        return
+    if isinstance(values, types.BaseTuple):
+        ok = len(values) == 2 and all(
+            isinstance(a, types.Array) and a.ndim == 1 and a.dtype == d
+            for a, d in zip(values.types, (types.uint16, types.uint8), strict=True)
+        )
+    else:
+        ok = (
+            isinstance(values, types.Array)
+            and values.ndim == 1
+            and values.dtype in (types.float32, types.uint16)
+        )
+    if not ok:
+        raise TypeError(
+            f"simd matrix values must be 1-d float32, uint16 or (uint16, uint8), not {values}"
+        )
 
 
 def _check_offsets(*offsets) -> None:
@@ -57,7 +84,7 @@ def _check_offsets(*offsets) -> None:
 
 @intrinsic
 def mul8(typingctx, out, o, a, ia, b, ib):
-    """out[o:o+8] = a[ia:ia+8] * b[ib:ib+8] (a float32 or uint16)."""
+    """out[o:o+8] = a[ia:ia+8] * b[ib:ib+8] (``a``: see the module doc)."""
     _check((out, b), a)
     _check_offsets(o, ia, ib)
 
@@ -75,7 +102,7 @@ def mul8(typingctx, out, o, a, ia, b, ib):
 
 @intrinsic
 def axpy8(typingctx, out, o, a, ia, w):
-    """out[o:o+8] += a[ia:ia+8] * w (a float32 or uint16, w a float32 scalar)."""
+    """out[o:o+8] += a[ia:ia+8] * w (``a``: see the module doc; w a float32 scalar)."""
     _check((out,), a)
     _check_offsets(o, ia)
     if w != types.float32:

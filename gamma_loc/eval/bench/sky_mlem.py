@@ -1,15 +1,15 @@
 """Benchmark ``mlem_10k_cones_2deg_30it``: list-mode MLEM of 10,000 cones on the 2-deg 4pi grid.
 
 Cones: 10,000 imaged Cs-137 events of the Monte Carlo camera (fixed seed), built once outside the
-timings. Ours: system matrix (:func:`build_system_matrix`, float32 values) + 30 iterations
-(:func:`mlem`), numba. Reference: the same model in plain numpy - t_ij from ``arccos`` of the dot
-products in blocks of cones, kept where within the same cutoff, then 30 iterations of
-``np.add.reduceat`` forward and ``np.bincount`` back projections - on the same cones and
-sensitivity. Both timings include the system matrix. The note gives the CPU seconds and the wall
-time of the build and of the iterations in one run, the old uint8 kernel's figures, and the
-largest per-pixel relative difference of each image from the reference (the contract: < 1e-4).
-``quick`` runs 3 reference iterations and scales them to 30, and compares images after 3
-iterations (said in the note).
+timings. Ours: system matrix (:func:`build_system_matrix`, its default 24-bit values) + 30
+iterations (:func:`mlem`), numba. Reference: the same model in plain numpy - t_ij from
+``arccos`` of the dot products in blocks of cones, kept where within the same cutoff, then 30
+iterations of ``np.add.reduceat`` forward and ``np.bincount`` back projections - on the same
+cones and sensitivity. Both timings include the system matrix. The note gives the CPU seconds
+and the wall time of the build and of the iterations in one run, the float32, uint16 and old
+uint8 values' figures, and the largest per-pixel relative difference of each image from the
+reference (the contract: < 1e-4). ``quick`` runs 3 reference iterations and scales them to 30,
+and compares images after 3 iterations (said in the note).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from gamma_loc.eval.bench import Benchmark, BenchResult, median_time
 from gamma_loc.imaging.cones import ConeSet, build_cones
 from gamma_loc.imaging.config import ImagingConfig
 from gamma_loc.imaging.kinematics import klein_nishina
-from gamma_loc.imaging.mlem import build_system_matrix, mlem
+from gamma_loc.imaging.mlem import VALUE_DTYPE, build_system_matrix, mlem
 from gamma_loc.imaging.selection import window_for_isotope
 from gamma_loc.imaging.sensitivity import analytic_sensitivity
 from gamma_loc.imaging.sky_grid import SkyGrid
@@ -113,7 +113,7 @@ def run(quick: bool) -> BenchResult:
     cutoff = config.kernel_cutoff_sigma
     result = {}
 
-    def ours(value_dtype: type = np.float32, iterations: int = ITERATIONS) -> None:
+    def ours(value_dtype: type = VALUE_DTYPE, iterations: int = ITERATIONS) -> None:
         c0, w0 = time.process_time(), time.perf_counter()
         system = build_system_matrix(cones, grid, cutoff, True, value_dtype)
         c1, w1 = time.process_time(), time.perf_counter()
@@ -123,7 +123,8 @@ def run(quick: bool) -> BenchResult:
         result["nnz"] = system.nnz
         # what the float32 passes read: values and block pixels (the runs only in the build)
         index = system.blk_pix if system.blk_pix is not None else system.seg_pix
-        result["bytes"] = system.vals.nbytes + index.nbytes
+        low = system.vals_lo.nbytes if system.vals_lo is not None else 0
+        result["bytes"] = system.vals.nbytes + low + index.nbytes
 
     t_ours = median_time(ours, repeats=3 if quick else 7, warmup=1)
     # CPU seconds of one run (all threads): on a loaded shared machine the wall time says more
@@ -134,7 +135,10 @@ def run(quick: bool) -> BenchResult:
     matrix_mb = result["bytes"] / 1e6
     t_old = median_time(lambda: ours(np.uint8), repeats=1 if quick else 3, warmup=1)
     cpu_old = sum(result["cpu"])
-    # uint16 values (half the stream; an option, not the default: see the note's error)
+    # float32 values (the previous default) and uint16 (half the stream; an option, not the
+    # default: see the note's error)
+    t_float = median_time(lambda: ours(np.float32), repeats=1 if quick else 3, warmup=1)
+    cpu_float = result["cpu"]
     t_half = median_time(lambda: ours(np.uint16), repeats=1 if quick else 3, warmup=1)
     cpu_half = result["cpu"]
 
@@ -150,22 +154,25 @@ def run(quick: bool) -> BenchResult:
     t_ref = t_build + ITERATIONS * t_iter
 
     rel = {}
-    for value_dtype in (np.float32, np.uint16, np.uint8):
+    kinds = {"default": VALUE_DTYPE, "float32": np.float32, "uint16": np.uint16,
+             "uint8": np.uint8}  # fmt: skip
+    for kind, value_dtype in kinds.items():
         ours(value_dtype, ref_iters)
-        rel[value_dtype] = float(np.max(np.abs(result["image"] - ref_image) / ref_image))
+        rel[kind] = float(np.max(np.abs(result["image"] - ref_image) / ref_image))
     note = (
         f"{len(cones)} MC cones, {grid.rows}x{grid.cols} grid, {result['nnz'] / 1e6:.1f} M "
-        f"non-zeros (float32 values in blocks of 8, runs padded to 8, {matrix_mb:.0f} MB with the "
-        f"block pixels), numba threads {numba.get_num_threads()}, one run: CPU-s (all threads) "
-        f"{cpu_build:.2f} build + {cpu_iter:.2f} iterations, wall {wall_build:.2f} + "
-        f"{wall_iter:.2f} s, load average {os.getloadavg()[0]:.1f}; old uint8 kernel "
-        f"{t_old:.2f} s ({cpu_old:.2f} CPU-s); uint16 values {t_half:.2f} s ({cpu_half[0]:.2f} + "
-        f"{cpu_half[1]:.2f} CPU-s); both timings include the system matrix "
+        f"non-zeros ({VALUE_DTYPE.__name__} values in blocks of 8, runs padded to 8, "
+        f"{matrix_mb:.0f} MB with the block pixels), numba threads {numba.get_num_threads()}, "
+        f"one run: CPU-s (all threads) {cpu_build:.2f} build + {cpu_iter:.2f} iterations, wall "
+        f"{wall_build:.2f} + {wall_iter:.2f} s, load average {os.getloadavg()[0]:.1f}; old uint8 "
+        f"kernel {t_old:.2f} s ({cpu_old:.2f} CPU-s); float32 values {t_float:.2f} s "
+        f"({cpu_float[0]:.2f} + {cpu_float[1]:.2f} CPU-s); uint16 values {t_half:.2f} s "
+        f"({cpu_half[0]:.2f} + {cpu_half[1]:.2f} CPU-s); both timings include the system matrix "
         f"(reference: {t_build:.2f} s build + {t_iter:.3f} s/iteration"
         + (f", {ref_iters} iterations scaled to {ITERATIONS}" if ref_iters != ITERATIONS else "")
         + f"); largest per-pixel relative difference from the reference after {ref_iters} "
-        f"iterations: {rel[np.float32]:.1e} (uint16 {rel[np.uint16]:.1e}, uint8 kernel "
-        f"{rel[np.uint8]:.1e})"
+        f"iterations: {rel['default']:.1e} (float32 {rel['float32']:.1e}, uint16 "
+        f"{rel['uint16']:.1e}, uint8 kernel {rel['uint8']:.1e})"
     )
     return BenchResult(
         name=NAME, value=t_ours, unit="s", reference_value=t_ref, target=TARGET_S, note=note
