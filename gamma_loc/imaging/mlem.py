@@ -605,8 +605,9 @@ def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, c
 
 @njit(cache=True, inline="always")
 def _quantise24(exact, high, low, p0):
-    """_quantise to 24-bit words (high 16 bits in ``high``, low 8 in ``low``), rounded in
-    float64 (a float32 product has a whole step of error at 2^24)."""
+    """_quantise to 24-bit words (high 16 bits in ``high``, low 8 in ``low``). Rounded in
+    float32 and int32, which vectorise (float64 to unsigned did not: +0.07 CPU-s per build): at
+    most 1.5 steps off, 9e-8 of the peak, float32's own rounding there."""
     peak = np.float32(0.0)
     for k in range(exact.size):
         peak = max(peak, exact[k])
@@ -615,13 +616,12 @@ def _quantise24(exact, high, low, p0):
             high[p0 + k] = 0
             low[p0 + k] = 0
         return 0.0
-    qmax = float(UINT24_MAX)
-    per = qmax / float(peak)
+    per = np.float32(UINT24_MAX) / peak
     for k in range(exact.size):
-        word = np.uint32(min(qmax, float(exact[k]) * per + 0.5))
+        word = min(np.int32(exact[k] * per + np.float32(0.5)), np.int32(UINT24_MAX))
         high[p0 + k] = np.uint16(word >> 8)
         low[p0 + k] = np.uint8(word & 255)
-    return float(peak) / qmax
+    return float(peak) / UINT24_MAX
 
 
 @njit(cache=True, inline="always")
