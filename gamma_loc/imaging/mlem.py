@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from gamma_loc.imaging.cones import ConeSet
 from gamma_loc.imaging.kinematics import ELECTRON_MASS_KEV
-from gamma_loc.imaging.simd import LANES, axpy8, mul8
+from gamma_loc.imaging.simd import LANES, at, axpy8, mul8
 from gamma_loc.imaging.sky_grid import SkyGrid
 from gamma_loc.jit import serial_and_parallel
 
@@ -56,9 +56,12 @@ class SystemMatrix:
     val_ptr: np.ndarray  # (n + 1,) int64
     vals: np.ndarray  # (stored,) uint8 (VALUE_DTYPE), t_ij / scale_i, zero in the pads
     scale: np.ndarray  # (n,) float32, t_ij = vals * scale_i
-    # float32 values: first pixel of each block of PAD stored values (vals[PAD q : PAD q + PAD]
-    # covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD onwards
+    # float32 / uint16 values: first pixel of each block of PAD stored values (vals[PAD q :
+    # PAD q + PAD] covers pixels blk_pix[q] + 0..PAD-1), event i's blocks val_ptr[i] // PAD
+    # onwards; uint16 where the grid fits, else int32
     blk_pix: np.ndarray | None = None
+    # Uint24 values: vals holds each value's high 16 bits, vals_lo its low 8
+    vals_lo: np.ndarray | None = None
 
     @property
     def events(self) -> int:
@@ -73,6 +76,17 @@ class SystemMatrix:
     def stored(self) -> int:
         return int(self.vals.size)
 
+    def stored_values(self, a: int, b: int) -> np.ndarray:
+        """Stored values a:b as float64 (in units of the event's scale)."""
+        if self.vals_lo is None:
+            return self.vals[a:b].astype(np.float64)
+        return self.vals[a:b] * 256.0 + self.vals_lo[a:b]
+
+    @property
+    def pass_values(self):
+        """What the block passes read: the values, or the (high, low) pair of Uint24."""
+        return self.vals if self.vals_lo is None else (self.vals, self.vals_lo)
+
     def row_nnz(self) -> np.ndarray:
         return np.diff(self.val_ptr)
 
@@ -82,7 +96,7 @@ class SystemMatrix:
         p = self.val_ptr[i]
         for s in range(self.seg_ptr[i], self.seg_ptr[i + 1]):
             j0, n = self.seg_pix[s], self.seg_len[s]
-            out[j0 : j0 + n] = self.vals[p : p + n] * float(self.scale[i])
+            out[j0 : j0 + n] = self.stored_values(p, p + n) * float(self.scale[i])
             p += (n + PAD - 1) // PAD * PAD
         return out
 
@@ -499,8 +513,8 @@ def _poly_sqrt_run(out, ca, sa, pa, pb, pc, sa_c, sb_c, mid, inv_half, coef):
 
 @njit(cache=True)
 def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                  sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals):  # fmt: skip
-    """Float32 kernel values of event i's runs (see EXACT_DEGREE)."""
+                  sin_az, cols, seg_ptr, seg_pix, seg_len, vals, p0):  # fmt: skip
+    """Float32 kernel values of event i's runs (see EXACT_DEGREE), written from vals[p0]."""
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     th = math.acos(min(1.0, max(-1.0, cos_t[i])))
     sg = sigma[i]
@@ -530,7 +544,7 @@ def _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el,
     inv_half = 2.0 / (hi - lo) if hi > lo else 0.0
     mid = 0.5 * (hi + lo)
     coef = _as_tuple(mono)
-    p = val_ptr[i]
+    p = p0
     for s in range(seg_ptr[i], seg_ptr[i + 1]):
         j0 = seg_pix[s]
         n = seg_len[s]
@@ -585,11 +599,79 @@ def _fill_exact_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, c
         _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
                  seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
         _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                      sin_az, cols, seg_ptr, seg_pix, seg_len, val_ptr, vals)  # fmt: skip
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, vals, val_ptr[i])  # fmt: skip
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
+
+
+@njit(cache=True, inline="always")
+def _quantise24(exact, high, low, p0):
+    """_quantise to 24-bit words (high 16 bits in ``high``, low 8 in ``low``). Rounded in
+    float32 and int32, which vectorise (float64 to unsigned did not: +0.07 CPU-s per build): at
+    most 1.5 steps off, 9e-8 of the peak, float32's own rounding there."""
+    peak = np.float32(0.0)
+    for k in range(exact.size):
+        peak = max(peak, exact[k])
+    if not (peak > 0.0):
+        for k in range(exact.size):
+            high[p0 + k] = 0
+            low[p0 + k] = 0
+        return 0.0
+    per = np.float32(UINT24_MAX) / peak
+    for k in range(exact.size):
+        word = min(np.int32(exact[k] * per + np.float32(0.5)), np.int32(UINT24_MAX))
+        high[p0 + k] = np.uint16(word >> 8)
+        low[p0 + k] = np.uint8(word & 255)
+    return float(peak) / UINT24_MAX
+
+
+@njit(cache=True, inline="always")
+def _quantise(exact, vals, p0, qmax):
+    """vals[p0 : p0 + exact.size] = exact in steps of its largest value / qmax, rounded;
+    returns the step (the event's scale)."""
+    peak = np.float32(0.0)
+    for k in range(exact.size):
+        peak = max(peak, exact[k])
+    if not (peak > 0.0):
+        return 0.0
+    per = np.float32(qmax) / peak
+    for k in range(exact.size):
+        vals[p0 + k] = np.uint16(min(np.float32(qmax), exact[k] * per + np.float32(0.5)))
+    return peak / qmax
+
+
+def _fill_exact_q16_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                       sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, scale, blk_pix,
+                       tmp_pix, tmp_len, cap):  # fmt: skip
+    """_fill_exact_py into uint16 values: each event's float32 values (a row in L1, zero in the
+    pads) quantised to 1/65535 of its largest one."""
+    qmax = 65535.0
+    for i in prange(cos_t.size):
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
+        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
+        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        scale[i] = _quantise(exact, vals, val_ptr[i], qmax)
+        _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
+
+
+def _fill_exact_q24_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                       sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, high, low, scale,
+                       blk_pix, tmp_pix, tmp_len, cap):  # fmt: skip
+    """_fill_exact_q16_py into 24-bit words (Uint24)."""
+    for i in prange(cos_t.size):
+        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
+        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
+        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        scale[i] = _quantise24(exact, high, low, val_ptr[i])
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
 
 _fill_exact = serial_and_parallel(_fill_exact_py, nogil=True)
+_fill_exact_q16 = serial_and_parallel(_fill_exact_q16_py, nogil=True)
+_fill_exact_q24 = serial_and_parallel(_fill_exact_q24_py, nogil=True)
 
 
 def _count_all_py(axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, nseg, nval,
@@ -632,8 +714,28 @@ BUILD_CHUNK = 64
 # and up to 0.2 relative in faint pixels. float32 (EXACT_DEGREE fits): the image equals the float
 # model to ~3e-6, and its passes run over blocks of PAD values (simd.py): 0.86 CPU-s for 30
 # iterations against 1.23 for loops per run (docs/performance.md); uint8 keeps the run loops.
-VALUE_DTYPE = np.float32
-VALUE_DTYPES = (np.uint8, np.float32)
+# Uint24 (the default): the float32 values as 24-bit words per event, read in the same blocks:
+# 3/4 of the stream, the image within ~2e-6 of float32's.
+
+
+class Uint24:
+    """``value_dtype`` of 24-bit stored values: each event's float32 values in steps of
+    1/(2^24 - 1) of its largest (a uint16 high and a uint8 low array, read as one word per value
+    in the block passes, exact in float32). 3/4 of float32's stream, and the image stays within
+    ~1e-6 of float32's (its steps are float32's own rounding near the peak)."""
+
+
+UINT24_MAX = (1 << 24) - 1
+# Uint24 by default: 30 iterations 0.735 against 0.815 CPU-s, build 0.366 against 0.382 (A/B,
+# 5 pairs, load 9); the image within 2e-6 of float32's on the benchmark's cones
+VALUE_DTYPE = Uint24
+VALUE_DTYPES = (np.uint8, np.uint16, Uint24, np.float32)
+# uint16 (an option): the float32 values quantised to 1/65535 of each event's largest, read in
+# the same blocks (half the values' stream): 30
+# iterations 0.71 against 0.84 CPU-s, build 0.37 against 0.47 (load 8). Not the default: the
+# 30 iterations carry the same rounding into every update, and the image misses 1e-4 relative
+# of the float model (4.5e-5 on the benchmark's cones, 3.9e-4 on test_imaging_core's).
+SMALL_BLOCK_PIXELS = True  # uint16 block pixels where the grid fits (either value type)
 
 
 def build_system_matrix(
@@ -677,10 +779,12 @@ def build_system_matrix(
     np.cumsum(nval, out=val_ptr[1:])
     seg_pix = np.zeros(seg_ptr[-1], dtype=np.int32)
     seg_len = np.zeros(seg_ptr[-1], dtype=np.int32)
-    vals = np.zeros(val_ptr[-1], dtype=value_dtype)
+    vals = np.zeros(val_ptr[-1], dtype=np.uint16 if value_dtype is Uint24 else value_dtype)
     scale = np.zeros(n, dtype=np.float64)
+    # block pixels as uint16 where the grid (and its pad) fits: 5 % less to read per pass
+    small = SMALL_BLOCK_PIXELS and grid.size + PAD <= np.iinfo(np.uint16).max
     if value_dtype is np.float32:
-        blk_pix = np.empty(vals.size // PAD, dtype=np.int32)
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
         if n:
             with numba.parallel_chunksize(BUILD_CHUNK):
                 _fill_exact[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina),
@@ -688,6 +792,27 @@ def build_system_matrix(
                                       tmp_pix, tmp_len, cap)  # fmt: skip
         ones = np.ones(n, dtype=np.float32)
         return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals, ones, blk_pix)
+    if value_dtype is Uint24:
+        low = np.empty(vals.size, dtype=np.uint8)
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
+        if n:
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact_q24[parallel](axis, cos_t, sigma, energy, cutoff,
+                                          bool(klein_nishina), *geo, seg_ptr, val_ptr, seg_pix,
+                                          seg_len, vals, low, scale, blk_pix, tmp_pix, tmp_len,
+                                          cap)  # fmt: skip
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals,
+                            scale.astype(np.float32), blk_pix, low)  # fmt: skip
+    if value_dtype is np.uint16:
+        blk_pix = np.empty(vals.size // PAD, dtype=np.uint16 if small else np.int32)
+        if n:
+            with numba.parallel_chunksize(BUILD_CHUNK):
+                _fill_exact_q16[parallel](axis, cos_t, sigma, energy, cutoff,
+                                          bool(klein_nishina), *geo, seg_ptr, val_ptr, seg_pix,
+                                          seg_len, vals, scale, blk_pix, tmp_pix, tmp_len,
+                                          cap)  # fmt: skip
+        return SystemMatrix(grid, seg_ptr, seg_pix, seg_len, val_ptr, vals,
+                            scale.astype(np.float32), blk_pix)  # fmt: skip
     qmax = float(np.iinfo(value_dtype).max)
     if n:
         _fill_all[parallel](axis, cos_t, sigma, energy, cutoff, bool(klein_nishina), *geo, seg_ptr,
@@ -757,7 +882,7 @@ def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch
             q0 = val_ptr[i] // PAD
             q1 = val_ptr[i + 1] // PAD
             for q in range(q0, q1):
-                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, blk_pix[q])
+                mul8(prod, PAD * (q - q0), vals, PAD * q, lam, at(blk_pix, q))
             f = np.float32(0.0)
             for k in range(PAD * (q1 - q0)):
                 f += prod[k]
@@ -766,7 +891,7 @@ def _em_pass_float_py(lam, active, val_ptr, blk_pix, vals, bounds, back, scratch
                 continue
             w = np.float32(1.0) / f
             for q in range(q0, q1):
-                axpy8(b, blk_pix[q], vals, PAD * q, w)
+                axpy8(b, at(blk_pix, q), vals, PAD * q, w)
 
 
 # Waking the second thread costs milliseconds on a busy machine: small problems run serially.
@@ -856,12 +981,12 @@ def mlem(
     inv_s = np.concatenate([inv_s, np.zeros(PAD, np.float32)])
     image = (lam * s).astype(np.float32)
     parallel = system.nnz >= PARALLEL_MIN_NNZ and numba.get_num_threads() > 1
-    if system.vals.dtype == np.float32:
+    if system.blk_pix is not None:
         scratch_len = int(row_nnz.max())
 
         def em_pass(lam, active, seg_ptr, seg_pix, seg_len, val_ptr, vals, bounds, back):
-            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, vals, bounds, back,
-                                     scratch_len)  # fmt: skip
+            _em_pass_float[parallel](lam, active, val_ptr, system.blk_pix, system.pass_values,
+                                     bounds, back, scratch_len)  # fmt: skip
     else:
         em_pass = _em_pass[parallel]
     chunks = max(1, min(n, CHUNKS_PER_THREAD * numba.get_num_threads())) if parallel else 1
