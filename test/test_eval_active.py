@@ -107,3 +107,20 @@ def test_the_stand_off_follows_the_estimator_unless_given():
     on_map = s.with_(estimator=EstimatorSettings(estimator="map"))
     assert active.mission_config(on_map, sc, "2").standoff_m == STANDOFF_MAP_M
     assert active.mission_config(s.with_(standoff_m=1.7), sc, "4").standoff_m == 1.7
+
+
+def test_the_adaptive_mission_flies_its_approach_straight_to_the_stand_off():
+    # Trial 1 starts 6.9 m out. The rule's steps alone shrink to ~1 m from ~4 m in (a dwell
+    # every metre: legs 4.1, 1.4, 1.0, 0.9 m); once the fit is sure, one straight leg ends two
+    # spreads outside the stand-off sphere, and the mission circles from there.
+    s = active.ActiveSettings()
+    assert s.adaptive.approach_ratio > 0
+    (r,), _ = run_tasks(active.run_trial, [active.TrialTask(s, "adaptive", 1)], 1, progress=False)
+    assert r["stop_reason"] == "converged" and r["error_cm"] < 5.0, r
+    traj = np.array(r["trajectory"])
+    legs = np.linalg.norm(np.diff(traj, axis=0), axis=1)
+    to_source = np.linalg.norm(traj[1:] - SOURCE, axis=1)
+    long_and_in = (legs > 2.0) & (to_source < 2.5)
+    assert long_and_in.any(), (legs, to_source)
+    first = int(np.argmax(long_and_in))
+    assert np.all(legs[first + 1 :] < 1.5), legs

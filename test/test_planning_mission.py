@@ -252,3 +252,59 @@ def test_in_process_loop_localizes(policy):
         assert result.state["distance_m"] == pytest.approx(path)
         errors.append(result.error_m(SOURCE))
     assert max(errors) < 0.3  # spread < 0.15 m is about one sigma
+
+
+def _approach_mission(spread_m, planar=False, **step):
+    """One far dwell at (1, 1, 1) and an estimate at SOURCE with the given spread."""
+    policy = AdaptiveStep(approach_ratio=0.25, approach_margin=2.0, **step)
+    m = Mission(MissionConfig(ENV, step=policy, standoff_m=0.75, planar=planar))
+    p = np.array([1.0, 1.0, 1.0])
+    m.add_dwell(_dwell(p, peak=SOURCE - p))
+    m.set_estimates([SourceEstimate(SOURCE, spread_m)])
+    return m, p
+
+
+def test_a_sure_far_estimate_is_approached_in_one_straight_leg_to_the_standoff():
+    m, p = _approach_mission(0.5)  # 0.5 m <= 0.25 x (11.3 - 0.75) m
+    d = m.decide(30.0, p)
+    u = (SOURCE - p) / np.linalg.norm(SOURCE - p)
+    gap = np.linalg.norm(SOURCE - p) - 0.75
+    along = d.goal - p
+    assert np.linalg.norm(np.cross(along, u)) < 1e-9 and along @ u > 0  # straight at it
+    # to 2 spreads outside the stand-off sphere, capped by the rule's largest step
+    assert np.linalg.norm(along) == pytest.approx(min(gap - 2 * 0.5, 6.0), abs=2e-3)
+    assert d.step_m == pytest.approx(np.linalg.norm(along))
+    near, _ = _approach_mission(0.5, max_step_m=20.0)
+    goal = near.decide(30.0, p).goal
+    assert np.linalg.norm(goal - SOURCE) == pytest.approx(0.75 + 2 * 0.5, abs=2e-3)  # the margin
+
+
+def test_an_unsure_estimate_or_an_approach_off_leaves_the_heading_to_the_search():
+    unsure, p = _approach_mission(4.0)  # 4 m > 0.25 x the gap
+    sure, _ = _approach_mission(0.5)
+    d_unsure = unsure.decide(30.0, p)
+    d_sure = sure.decide(30.0, p)
+    off = Mission(MissionConfig(ENV, step=AdaptiveStep(approach_ratio=0.0), standoff_m=0.75))
+    off.add_dwell(_dwell(p, peak=SOURCE - p))
+    off.set_estimates([SourceEstimate(SOURCE, 0.5)])
+    d_off = off.decide(30.0, p)
+    # the search's leg has the rule's length and is not the straight one
+    u = (SOURCE - p) / np.linalg.norm(SOURCE - p)
+    for d in (d_unsure, d_off):
+        along = d.goal - p
+        assert np.linalg.norm(along) == pytest.approx(d.step.step_m)
+        assert np.linalg.norm(np.cross(along / np.linalg.norm(along), u)) > 1e-3
+    assert np.linalg.norm(d_sure.goal - p) > np.linalg.norm(d_off.goal - p)
+    # approach_extend off: straight, but only the rule's step
+    short, _ = _approach_mission(0.5, approach_extend=False)
+    d_short = short.decide(30.0, p)
+    assert np.linalg.norm(d_short.goal - p) == pytest.approx(d_off.step.step_m, rel=1e-6)
+
+
+def test_the_planar_approach_stays_level_and_stops_at_the_standoff():
+    m, p = _approach_mission(0.5, planar=True, max_step_m=20.0)
+    d = m.decide(30.0, p)
+    assert d.goal[2] == pytest.approx(1.0)
+    # the estimate is 6.5 m above, beyond the stand-off: the level leg ends the margin (2 x
+    # 0.5 m) short of the point under it
+    assert np.linalg.norm(d.goal[:2] - SOURCE[:2]) == pytest.approx(1.0, abs=2e-3)

@@ -7,6 +7,7 @@ dt = 1 s, so a single dwell's d_R = g_t r^2 / (2 sqrt(Q0)) whatever the dwell la
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -149,3 +150,33 @@ def test_unit_settings_are_validated():
         AdaptiveStep(range_rate="photons")
     with pytest.raises(ValueError, match="info_time_s"):
         AdaptiveStep(info_time_s=-1.0)
+
+
+def test_the_approach_leg_needs_a_spread_small_against_the_gap():
+    policy = AdaptiveStep(approach_ratio=0.25, approach_margin=2.0, max_step_m=6.0)
+    # gap 4 m, spread 0.5 m <= 0.25 x 4: straight, ending 2 spreads outside the stand-off
+    assert policy.approach_step(1.0, 4.0, 0.5) == pytest.approx(3.0)
+    assert policy.approach_step(1.0, 4.0, 1.01) is None  # too unsure
+    assert policy.approach_step(1.0, 9.0, 0.1) == pytest.approx(6.0)  # the clamp
+    assert policy.approach_step(1.0, 1.0, 0.01) is None  # the rule's step reaches as far
+    assert policy.approach_step(1.0, 4.0, math.inf) is None
+    no_margin = AdaptiveStep(approach_ratio=0.25, approach_margin=0.0)
+    assert no_margin.approach_step(1.0, 4.0, 0.5) == pytest.approx(4.0)
+    short = AdaptiveStep(approach_ratio=0.25, approach_extend=False)
+    assert short.approach_step(1.0, 4.0, 0.1) == pytest.approx(1.0)
+    off = AdaptiveStep(approach_ratio=0.0)
+    assert off.approach_step(1.0, 4.0, 0.01) is None
+    for bad in ({"approach_ratio": -0.1}, {"approach_margin": -1.0}):
+        with pytest.raises(ValueError):
+            AdaptiveStep(**bad)
+
+
+def test_the_near_cap_shortens_only_the_steps_close_to_the_estimate():
+    policy = AdaptiveStep(near_ratio=0.5, min_step_m=0.1)
+    assert policy.near_cap(3.9, 7.4) == pytest.approx(3.7)  # far: a hair
+    assert policy.near_cap(0.9, 0.8) == pytest.approx(0.4)  # on the stand-off sphere: half
+    assert policy.near_cap(0.9, 0.1) == pytest.approx(0.1)  # never below the rule's floor
+    assert policy.near_cap(0.9, math.inf) == pytest.approx(0.9)
+    assert AdaptiveStep(near_ratio=0.0).near_cap(0.9, 0.8) == pytest.approx(0.9)
+    with pytest.raises(ValueError):
+        AdaptiveStep(near_ratio=-1.0)

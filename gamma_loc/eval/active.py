@@ -105,7 +105,8 @@ class ActiveSettings:
     stop_spread_m: float = 0.15  # the paper
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)  # "map": the paper
     time_limit_s: float = 1800.0  # the paper: 30 min
-    adaptive: AdaptiveStep = field(default_factory=AdaptiveStep)  # eta 0.5/0.15, xi 50, 0.602
+    # eta 0.5/0.15, xi 50, 0.602 and the straight approach (planning.steps, docs/planning.md)
+    adaptive: AdaptiveStep = field(default_factory=AdaptiveStep)
     dwell: DwellPolicy = field(default_factory=lambda: TABLE2_DWELL)
     start_margin_m: float = 0.5  # random starts keep this far from the bounds
     min_start_distance_m: float = 2.0  # and at least this far from the source

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -39,7 +39,13 @@ from gamma_loc.planning.dwells import DwellObservation
 from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import accumulated_fims, fim_range
 from gamma_loc.planning.protocol import Decision, MissionBase, MissionProgress
-from gamma_loc.planning.search import SearchProblem, SearchSettings, search_heading
+from gamma_loc.planning.search import (
+    Candidate,
+    SearchProblem,
+    SearchSettings,
+    score,
+    search_heading,
+)
 from gamma_loc.planning.steps import AdaptiveStep, FixedStep
 from gamma_loc.planning.stop import STOP_RULES, StopReason, stop_figure
 
@@ -200,8 +206,13 @@ class Mission(MissionBase):
             standoff_m=cfg.standoff_m,
             planar=cfg.planar,
         )
+        candidate = self.approach_candidate(problem, step.step_m)
+        if candidate is not None:
+            step = replace(step, step_m=candidate.step_m)
+        elif isinstance(cfg.step, AdaptiveStep) and self.estimate is not None:
+            near = cfg.step.near_cap(step.step_m, float(np.linalg.norm(p - target)))
+            step = replace(step, step_m=near)
         size = step.step_m
-        candidate = None
         while size >= cfg.min_step_m and candidate is None:
             candidate = search_heading(problem, size, cfg.search)
             size /= 2
@@ -274,6 +285,36 @@ class Mission(MissionBase):
         if cfg.stop_geometry_m <= 0:
             return True
         return self.geometry_sd(np.asarray(self.estimate.position)) < cfg.stop_geometry_m
+
+    def approach_candidate(self, problem: SearchProblem, rule_step_m: float) -> Candidate | None:
+        """The adaptive step's straight approach leg (``AdaptiveStep.approach_step``): towards
+        the estimate, ending on the stand-off sphere (or after the rule's step); None when it
+        does not apply or its path is infeasible (then the heading search decides)."""
+        policy = self.config.step
+        if not isinstance(policy, AdaptiveStep) or policy.approach_ratio <= 0:
+            return None
+        if self.estimate is None:
+            return None
+        offset = np.asarray(problem.source, dtype=float) - problem.position
+        dz = float(offset[2]) if problem.planar else 0.0
+        if problem.planar:
+            offset = np.array([offset[0], offset[1], 0.0])
+        h = float(np.linalg.norm(offset))
+        # Along the (planar: horizontal) line the sphere is reached this far before the estimate;
+        # 1 mm short so that the endpoint passes the search's own stand-off check.
+        remain = math.sqrt(max(problem.standoff_m**2 - dz * dz, 0.0))
+        gap = h - remain - 1e-3
+        length = policy.approach_step(rule_step_m, gap, float(self.state.spread_m))
+        if length is None or h <= 0:
+            return None
+        u = offset / h
+        goal = problem.position + length * u
+        j = float(score(problem, goal[None, :])[0])
+        if not math.isfinite(j):
+            return None
+        psi = math.atan2(u[1], u[0])
+        phi = math.asin(max(-1.0, min(1.0, float(u[2]))))
+        return Candidate(goal, psi, phi, float(length), j, 1)
 
     def step_range_information(
         self, target: np.ndarray, q0: float, info_range: np.ndarray

@@ -28,6 +28,18 @@ the heading objective (eq. 12) takes logs, so a common scale of FIM_R shifts it 
   photons/s, times each dwell's duration in s), kept for comparison (planning.step_study).
 
 A clamp to [min_step, max_step] only guards the degenerate cases (no information: d_R -> inf).
+
+The approach (``approach_ratio``; docs/planning.md "Table II: the approach"). The rule's step
+shrinks with the *range* information (d_R ~ r^2), so from ~4 m in it is ~1 m and the mission walks
+in with a dwell every metre, as a 1 m step would. The estimate says when that is needless: once
+its spread is at most ``approach_ratio`` x the gap (distance to the estimate less the stand-off),
+the leg heads straight for the estimate and ends ``approach_margin`` spreads outside the stand-off
+sphere (capped by ``max_step_m``), where the next dwell's cones carry r^-4 more position
+information per second than the far ones. The margin is there because a fit from two far views
+can be off by more than its spread: a leg onto a wrong estimate's sphere can end next to the
+source itself (measured: docs/planning.md). Until the spread is that small (a one-dwell
+estimate's range is not), and once the leg would be no longer than the rule's step, the heading
+search and the rule's step decide, as in the paper's planner.
 """
 
 from __future__ import annotations
@@ -75,6 +87,17 @@ class AdaptiveStep:
     # the dwells) or the "planner"'s Q0; dt = info_time_s seconds, or 0 -> each dwell's duration.
     range_rate: str = RANGE_RATE_IMAGED
     info_time_s: float = 1.0
+    # The approach (module docstring): once the estimate's spread is at most approach_ratio x
+    # its gap (distance to the estimate less the stand-off), the leg heads straight for the
+    # estimate and ends approach_margin spreads outside the stand-off (capped by max_step_m;
+    # approach_extend False: the rule's step), if that is farther than the rule's step.
+    # 0 = off (the paper's planner). 0.25 and 2 spreads: paired Table II studies, docs/planning.md.
+    approach_ratio: float = 0.25
+    approach_margin: float = 2.0
+    approach_extend: bool = True
+    # Near the estimate: no step longer than near_ratio x the distance to it (0 = off), so that
+    # the views around the stand-off sphere are ~2 asin(near_ratio / 2) apart, not a fixed ~1 m.
+    near_ratio: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.eta_r >= 0 and self.eta_b >= 0 and self.xi >= 0 and self.alpha >= 0):
@@ -85,6 +108,26 @@ class AdaptiveStep:
             raise ValueError(f"range_rate must be one of {RANGE_RATES}, got {self.range_rate!r}")
         if not 0 <= self.info_time_s <= 3600:
             raise ValueError(f"info_time_s must be in [0, 3600] s, got {self.info_time_s}")
+        if not all(
+            0 <= v <= 100 for v in (self.approach_ratio, self.approach_margin, self.near_ratio)
+        ):
+            raise ValueError("approach_ratio, approach_margin and near_ratio must be in [0, 100]")
+
+    def near_cap(self, step_m: float, distance_m: float) -> float:
+        """The rule's step capped by ``near_ratio`` x the distance to the estimate."""
+        if self.near_ratio <= 0 or not math.isfinite(distance_m):
+            return step_m
+        return max(self.min_step_m, min(step_m, self.near_ratio * distance_m))
+
+    def approach_step(self, rule_step_m: float, gap_m: float, spread_m: float) -> float | None:
+        """The straight approach leg's length, or None when the search should choose the heading:
+        ``gap_m`` = distance to the estimate less the stand-off, ``spread_m`` its spread."""
+        if not (self.approach_ratio > 0 and math.isfinite(spread_m)):
+            return None
+        leg = gap_m - self.approach_margin * spread_m
+        if leg <= rule_step_m or spread_m > self.approach_ratio * gap_m:
+            return None
+        return min(leg, self.max_step_m) if self.approach_extend else rule_step_m
 
     def range_q0_dt(
         self, imaged_rate: float, planner_q0: float, durations: np.ndarray

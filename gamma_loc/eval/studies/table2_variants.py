@@ -5,7 +5,9 @@
 
 A variant is ``NAME:key=value,key=value`` over :class:`gamma_loc.eval.active.ActiveSettings`
 fields (``standoff_m``, ``stop_sigma_m``, ``stop_rule``, ``alpha_mode``, ``time_limit_s``) and
-the dwell policy's (``min_cones``, ``min_dwell_s``, ``max_dwell_s``, as ``dwell.min_cones``).
+the dwell policy's (``min_cones``, ``min_dwell_s``, ``max_dwell_s``, as ``dwell.min_cones``) and
+the adaptive step's (``adaptive.approach_ratio=0`` is the paper's planner without the straight
+approach, ``adaptive.approach_margin``, ``adaptive.near_ratio``, ``adaptive.info_time_s``, ...).
 Every variant runs trials ``0 .. trials-1`` of the campaign seed, so the differences are paired:
 the summary prints each variant's means over all trials and its mean paired difference from the
 first variant with the standard error. Records go to ``--out`` (JSONL, one line per trial).
