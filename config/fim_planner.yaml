@@ -15,6 +15,8 @@ fim_planner:
     alpha: 0.602
     min_step: 0.1                # adaptive clamp (guards the no-information case), m
     max_step: 6.0
+    approach_ratio: 0.25         # adaptive: straight at the estimate once spread < this x gap (0.0 = off)
+    approach_margin: 2.0         # ... ending this many spreads outside the standoff
     planar: false                # ground robot: stay at the first dwell's height
     standoff: 2.0                # m from the estimate (at 1 m the 10 cm map aliases; docs)
     q0: 0.0                      # photons/s on the crystal at 1 m; 0 = estimate from counts

@@ -74,12 +74,15 @@ PARAMETERS = [
     ParamSpec("alpha", 0.602, "eq. 14-15 decay exponent alpha", range=(0.0, 5.0)),
     ParamSpec("min_step", 0.1, "adaptive step clamp, lower end, m", range=(0.01, 50.0)),
     ParamSpec("max_step", 6.0, "adaptive step clamp, upper end, m", range=(0.01, 100.0)),
+    ParamSpec("approach_ratio", 0.25, "adaptive: straight at the estimate once its spread < "
+        "this x (distance - standoff); 0: the paper's step only", range=(0.0, 10.0)),
+    ParamSpec("approach_margin", 2.0, "adaptive: the straight leg ends this many spreads "
+        "outside the standoff", range=(0.0, 100.0)),
     ParamSpec("planar", False, "ground robot: stay at the first dwell's height"),
     ParamSpec("standoff", 2.0, "no waypoint closer than this to the estimate, m", (0.0, 50.0)),
     ParamSpec("q0", 0.0, "photons/s striking the crystal at 1 m from the source (0: estimate "
         "from the counts)", range=(0.0, 1e12)),
-    ParamSpec("nominal_dwell", 0.0, "dwell time assumed for the next waypoint, s (0: median of "
-        "past dwells)", range=(0.0, 1e5)),
+    ParamSpec("nominal_dwell", 0.0, "next dwell's assumed time, s (0: past median)", (0, 1e5)),
     ParamSpec("bearing_sigma", 0.05, "bearing sigma of one dwell's image, rad", (1e-4, 1.5)),
     ParamSpec("stop_rule", "sigma", "'sigma': stop when the fit's position sigma is below "
         "stop_sigma; 'spread' (the paper's): the table's spread below stop_spread",
@@ -93,8 +96,7 @@ PARAMETERS = [
     ParamSpec("isotope", "", "isotope whose dwells and sources drive the mission ('' = any)"),
     ParamSpec("camera_mount", [0.0] * 6, "base_link -> gamma_camera [x, y, z, roll, pitch, yaw] "
         "(m, rad)", range=(-1e3, 1e3), length=6),
-    ParamSpec("map_wait", 5.0, "wall seconds to wait for the map that includes a dwell before "
-        "deciding without it", range=(0.0, 600.0)),
+    ParamSpec("map_wait", 5.0, "wall s to wait for a dwell's map", range=(0.0, 600.0)),
     _ro("map_frame", "map", "frame of goals and estimates"),
     *[ParamSpec(*row, read_only=True) for row in TF_PARAMETERS],
     _ro("state_file", DEFAULT_STATE_FILE, "mission history saved after each change and "
@@ -114,8 +116,7 @@ PARAMETERS = [
     _ro("multi_coverage_cell", 1.5, "multi: cell of the coverage map, m", (0.1, 20.0)),
     _ro("multi_explore_activity", 100.0, "multi: a cell is observed when a source this strong "
         "(uCi) there would have given multi_explore_cones imaged events", (1e-3, 1e9)),
-    _ro("multi_explore_cones", 30.0, "multi: imaged events that make a cell observed",
-        (1.0, 1e6)),
+    _ro("multi_explore_cones", 30.0, "multi: imaged events making a cell observed", (1, 1e6)),
 ]
 
 _DEPTH_16, _DEPTH_1 = (f"reliable, transient local, depth {n}" for n in (16, 1))

@@ -65,6 +65,8 @@ def _adaptive_step(p: dict) -> AdaptiveStep:
         alpha=float(p["alpha"]),
         min_step_m=float(p["min_step"]),
         max_step_m=max(float(p["max_step"]), float(p["min_step"])),
+        approach_ratio=float(p["approach_ratio"]),
+        approach_margin=float(p["approach_margin"]),
     )
 
 
