@@ -8,7 +8,8 @@ list-mode MLEM and the APSL point-source fit on the same stop-and-dwell data, an
 on free-moving data (the same path, patrolled without stopping for a fraction of the time).
 ``multisource``: the multi-source active search on the 3-source version of the Table II space.
 Both write ``beyond_<campaign>.json`` (summary), ``.md`` (tables) and ``_trials.jsonl`` into
-``--out``; ``--json`` prints the summary on stdout.
+``--out``; ``--json`` prints the summary on stdout. ``multisource`` also appends each trial's
+record to ``_trials.partial.jsonl`` as it finishes (a campaign cut short keeps what it ran).
 """
 
 from __future__ import annotations
@@ -69,11 +70,25 @@ def _jsonable(obj):
     return obj
 
 
-def _campaign(args: argparse.Namespace, trial, tasks, warmup, label: str, summarize, settings):
-    """Run the trials (``args.jobs`` workers); returns (records, timing, summary)."""
+def _campaign(
+    args: argparse.Namespace, trial, tasks, warmup, label: str, summarize, settings, partial=None
+):
+    """Run the trials (``args.jobs`` workers); returns (records, timing, summary). With
+    ``partial`` (a path) each record is appended there as its trial finishes, so that a campaign
+    cut short on a loaded machine still leaves the trials it ran."""
     from gamma_loc.eval.campaign import run_tasks
 
-    records, timing = run_tasks(trial, tasks, args.jobs, warmup, label, not args.no_progress)
+    on_result = None
+    if partial is not None:
+        partial.write_text("")
+
+        def on_result(_i: int, record: dict) -> None:
+            with partial.open("a") as f:
+                f.write(json.dumps(record, default=float) + "\n")
+
+    records, timing = run_tasks(
+        trial, tasks, args.jobs, warmup, label, not args.no_progress, on_result
+    )
     summary = summarize(records, settings)
     summary["settings"] = _jsonable(settings)
     summary["timing"] = timing.as_dict()
@@ -171,6 +186,7 @@ def run_multisource(args: argparse.Namespace, out: Path) -> dict:
     for iso in dict.fromkeys(s.isotope.name for s in scenario.sources):
         calibrate_response(iso, settings.imaging, settings.model)
     tasks = [beyond_active.SearchTask(settings, i) for i in range(args.trials)]
+    tag = "multisource_free" if args.free_moving else "multisource"
     records, timing, summary = _campaign(
         args,
         beyond_active.run_search_trial,
@@ -179,8 +195,8 @@ def run_multisource(args: argparse.Namespace, out: Path) -> dict:
         "multi-source search",
         beyond_active.summarize,
         settings,
+        partial=out / f"beyond_{tag}_trials.partial.jsonl",
     )
-    tag = "multisource_free" if args.free_moving else "multisource"
     (out / f"beyond_{tag}.json").write_text(json.dumps(summary, indent=2, default=float))
     (out / f"beyond_{tag}.md").write_text(beyond_active.markdown(summary, timing))
     _write_jsonl(out / f"beyond_{tag}_trials.jsonl", records)
