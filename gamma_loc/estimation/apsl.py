@@ -10,7 +10,10 @@ Additive Point Source Localization (after Vavrek et al., IEEE TNS 2020; our own 
 3. Accept the K-source model if it lowers the information criterion (BIC = -2 ln L + p ln n,
    or AIC = -2 ln L + 2 p; p = 4 K + 1) *and* every source in it is significant (activity over
    its Fisher sigma >= ``min_significance``) and stands off the camera's path; otherwise stop
-   with K - 1. The two guards matter because the model is never exact: a weak "source" right
+   with K - 1. "On the path" is within ``min_camera_distance_m`` of a pose sample; with
+   ``min_camera_time_s`` > 0, only where the camera spent at least that long within that
+   distance: a free-moving camera that drove past a source is not a camera that stood there.
+   The two guards matter because the model is never exact: a weak "source" right
    next to the camera, or a satellite beside a strong source, can soak up the part of the data
    the kernel describes worst, and the criterion alone would accept it.
 
@@ -49,7 +52,11 @@ class FitConfig:
     max_iterations: int = 200  # L-BFGS-B per refinement
     min_gain: float = 0.0  # extra ln L an added source must bring on top of the criterion
     min_significance: float = 3.0  # activity / its Fisher sigma, for every accepted source
-    min_camera_distance_m: float = 0.5  # no source closer than this to the camera's path
+    min_camera_distance_m: float = 0.5  # no source closer than this to the camera's path ...
+    # ... where it spent at least this long (live s summed over the pose samples within that
+    # distance); 0: wherever it passed. A free-moving camera passes close by sources it then
+    # could never fit (the 0.5 m tube along a driven path); a dwell stands for >= 10 s.
+    min_camera_time_s: float = 0.0
     max_scan_events: int = 5000  # the additive step's scan uses at most this many events
     # a source within satellite_radius_m of one with satellite_ratio x its expected counts is a
     # satellite (the strong source's model error, not a source): refused (0 disables)
@@ -184,6 +191,16 @@ def _min_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     return best
 
 
+def _time_within(points: np.ndarray, path: np.ndarray, weights: np.ndarray, r: float):
+    """Live seconds the camera spent within ``r`` of each point (m, 3): the weights (p,) of the
+    path samples (p, 3) that close, summed."""
+    total = np.zeros(len(points))
+    for lo in range(0, len(path), 2048):
+        d = np.linalg.norm(points[:, None, :] - path[None, lo : lo + 2048, :], axis=2)
+        total += (d < r) @ weights[lo : lo + 2048]
+    return total
+
+
 def _scan_subset(data: ListModeData, max_events: int):
     """The additive step's scan on at most ``max_events`` events (deterministic subset); the
     sensitivity is scaled by the same fraction so the gains stay comparable."""
@@ -258,11 +275,14 @@ def fit_sources(
         extra = extra[inside]
     candidates = np.concatenate([extra, grid])
     path = data.trajectory.positions
+    path_s = data.trajectory.weights
     standoff = cfg.min_camera_distance_m
 
     def off_path(points: np.ndarray) -> np.ndarray:
         if standoff <= 0 or len(path) == 0 or len(points) == 0:
             return np.ones(len(points), dtype=bool)
+        if cfg.min_camera_time_s > 0:
+            return _time_within(points, path, path_s, standoff) < cfg.min_camera_time_s
         return _min_distance(points, path) >= standoff
 
     keep = off_path(candidates)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -72,6 +72,11 @@ class MultiCampaignSettings:
     min_dwell_s: float = 10.0
     max_dwell_s: float = 120.0  # ... or after this long
     free_segment_min_s: float = 10.0  # free-moving: a leg takes at least this long (slower)
+    # free-moving: the fit's path guard refuses a source only where the camera spent this long
+    # within its min_camera_distance_m (a drive-by at 0.5 m/s spends <= 2 s within 0.5 m; with
+    # the guard on every pose sample a source the robot drove past could never be fitted, and the
+    # coverage rule, which counts its events, declared its place observed)
+    free_camera_time_s: float = 5.0
     start_margin_m: float = 0.5
     min_start_distance_m: float = 2.0
     odometry_hz: float = 20.0
@@ -169,6 +174,10 @@ class SearchSensor:
         self.mount = mount
         self.speed = speed
         self.fits: dict[str, list[FittedSource]] = {iso: [] for iso in self.isotopes}
+        fit = self.settings.fit
+        if self.settings.free_moving:
+            fit = replace(fit, min_camera_time_s=self.settings.free_camera_time_s)
+        self.fit_config = fit
         self.fit_cpu_s = 0.0
 
     def dwell(self, camera_pose: np.ndarray, start: float) -> Sensed:
@@ -210,7 +219,7 @@ class SearchSensor:
             res = fit_sources(
                 self.recorder.data(iso),
                 self.bounds,
-                self.settings.fit,
+                self.fit_config,
                 isotope=iso,
                 initial=prev if len(prev) else None,
             )
