@@ -62,6 +62,16 @@ def ros_node(ros_context):
         node.destroy_node()
 
 
+@pytest.fixture(scope="module")
+def private_calibration_cache(tmp_path_factory):
+    """The module's calibrations in a cache of its own (``GAMMA_LOC_CACHE_DIR``): computed from
+    the current code, never read from another run's files."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
+    yield
+    mp.undo()
+
+
 def pytest_report_header(config):
     return f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (localhost discovery)"
 

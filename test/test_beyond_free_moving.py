@@ -21,12 +21,7 @@ BOUNDS = np.array([[0.0, 0.0, 0.0], [8.0, 8.0, 4.0]])
 SOURCE = np.array([4.0, 4.3, 2.0])  # 0.3 m off the first leg's line
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
-    yield
-    mp.undo()
+pytestmark = pytest.mark.usefixtures("private_calibration_cache")
 
 
 def _drive_by(seed: int, settings: MultiCampaignSettings) -> SearchSensor:

@@ -15,12 +15,7 @@ from gamma_loc.sim.world import PointSource, World
 BOUNDS = np.array([[0.0, 0.0, 0.0], [5.0, 4.0, 2.5]])
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
-    yield
-    mp.undo()
+pytestmark = pytest.mark.usefixtures("private_calibration_cache")
 
 
 def _dwells(world: World, seed: int, n: int = 5, duration: float = 40.0):

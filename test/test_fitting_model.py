@@ -31,12 +31,7 @@ from gamma_loc.system_model.response import load_response
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
-    yield
-    mp.undo()
+pytestmark = pytest.mark.usefixtures("private_calibration_cache")
 
 
 def _random_data(n=60, seed=3) -> ListModeData:

@@ -31,12 +31,7 @@ BOUNDS = np.array([[0.0, 0.0, 0.0], [5.0, 4.0, 2.5]])
 SOURCE = np.array([2.4, 3.0, 1.0])
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
-    yield
-    mp.undo()
+pytestmark = pytest.mark.usefixtures("private_calibration_cache")
 
 
 def _record(plan: MotionPlan, world: World, seed: int):

@@ -25,12 +25,7 @@ robot: {start: [1.0, 1.0, 1.0], speed: 0.5, planar: false}
 """
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("GAMMA_LOC_CACHE_DIR", str(tmp_path_factory.mktemp("calib")))
-    yield
-    mp.undo()
+pytestmark = pytest.mark.usefixtures("private_calibration_cache")
 
 
 def test_two_sources_found_and_the_room_observed(tmp_path):
