@@ -108,7 +108,10 @@ def test_stored_rows_and_two_threads_reconstruct_todays_image(
     ours = reconstruct(data, BOUNDS, cfg)
     _assert_same_image(ours, ref)
     assert ours.background_cps == pytest.approx(ref.background_cps, rel=1e-6)
-    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-9)
+    # ln L sums log f_i over float32 rows: a build of the same rows compiled in another order of
+    # operations moves it by ~1e-9 relative (seen in a cold-cache CI run); lost chunk sums, the
+    # bug this guards, move it by orders of magnitude
+    assert np.allclose(ours.log_likelihood, ref.log_likelihood, rtol=1e-6)
     iterations = cfg.coarse_iterations + cfg.fine_iterations * (len(ours.levels) - 1)
     readers = {"_matrix_pass": 1, "_stored_pass": 2}  # the passes that compute the rows
     for name, count in calls.items():
