@@ -24,6 +24,7 @@ The covariance of the result is the inverse Fisher information (sample form, see
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -201,6 +202,24 @@ def _time_within(points: np.ndarray, path: np.ndarray, weights: np.ndarray, r: f
     return total
 
 
+def path_guard(cfg: FitConfig, trajectory) -> Callable[[np.ndarray], np.ndarray]:
+    """Per point (m, 3): True where a source may sit, i.e. off the camera's path. "On the path"
+    is within ``min_camera_distance_m`` of a pose sample; with ``min_camera_time_s`` > 0 only
+    where the camera spent at least that long (live s of the samples) within that distance."""
+    path = trajectory.positions
+    weights = trajectory.weights
+    r = cfg.min_camera_distance_m
+
+    def off_path(points: np.ndarray) -> np.ndarray:
+        if r <= 0 or len(path) == 0 or len(points) == 0:
+            return np.ones(len(points), dtype=bool)
+        if cfg.min_camera_time_s > 0:
+            return _time_within(points, path, weights, r) < cfg.min_camera_time_s
+        return _min_distance(points, path) >= r
+
+    return off_path
+
+
 def _scan_subset(data: ListModeData, max_events: int):
     """The additive step's scan on at most ``max_events`` events (deterministic subset); the
     sensitivity is scaled by the same fraction so the gains stay comparable."""
@@ -274,17 +293,7 @@ def fit_sources(
         inside = np.all((extra >= lo) & (extra <= hi), axis=1)
         extra = extra[inside]
     candidates = np.concatenate([extra, grid])
-    path = data.trajectory.positions
-    path_s = data.trajectory.weights
-    standoff = cfg.min_camera_distance_m
-
-    def off_path(points: np.ndarray) -> np.ndarray:
-        if standoff <= 0 or len(path) == 0 or len(points) == 0:
-            return np.ones(len(points), dtype=bool)
-        if cfg.min_camera_time_s > 0:
-            return _time_within(points, path, path_s, standoff) < cfg.min_camera_time_s
-        return _min_distance(points, path) >= standoff
-
+    off_path = path_guard(cfg, data.trajectory)
     keep = off_path(candidates)
     extra_ok = extra[keep[: len(extra)]]
     candidates = np.concatenate([extra_ok, grid[keep[len(extra) :]]])

@@ -58,6 +58,7 @@ from gamma_loc.estimation.apsl import (
     _min_distance,
     _result,
     _significant,
+    path_guard,
 )
 from gamma_loc.estimation.dwell_factors import FactorData, event_groups, profile_factors
 from gamma_loc.estimation.likelihood import fisher_information, fit_activities, gram
@@ -347,13 +348,7 @@ def fit_update(
     cfg = ucfg.fit
     bnd = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
     lo, hi = bnd[0] - cfg.margin_m, bnd[1] + cfg.margin_m
-    path = data.trajectory.positions
-
-    def off_path(points: np.ndarray) -> np.ndarray:
-        if cfg.min_camera_distance_m <= 0 or len(path) == 0 or len(points) == 0:
-            return np.ones(len(points), dtype=bool)
-        return _min_distance(points, path) >= cfg.min_camera_distance_m
-
+    off_path = path_guard(cfg, data.trajectory)
     prev = np.zeros((0, 3)) if initial is None else np.asarray(initial, float).reshape(-1, 3)
     new = np.zeros((0, 3)) if seeds is None else np.asarray(seeds, float).reshape(-1, 3)
     if data.n == 0:

@@ -3,8 +3,9 @@
 One trial is a whole mission in process (:func:`gamma_loc.planning.loop.run_mission`): the robot
 starts at a random point (seeded, at least 2 m from every source), the Monte Carlo camera dwells
 (or, ``free_moving``, records while the robot drives), every event goes to the world with its
-pose, and after every dwell the APSL fit (:mod:`gamma_loc.estimation`) re-estimates all sources
-from all events so far (warm-started from the previous fit). The multi-source mission core
+pose, and after every dwell the bounded fit update (:mod:`gamma_loc.estimation.update`, the
+node graph's estimator) re-estimates all sources from all events so far (seeded by the previous
+fit, a discovery scan for the sources it lacks). The multi-source mission core
 (:class:`gamma_loc.planning.multi.MultiMission`, the one ``fim_planner`` runs with ``strategy:
 multi``, bounds rule included: fits pinned to a face of the bounds are not served) then serves
 the least certain source or explores what is unobserved, until every source is precise and the
@@ -24,8 +25,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gamma_loc.calibration import calibrate_response
-from gamma_loc.estimation.apsl import FitConfig, FittedSource, fit_sources
+from gamma_loc.estimation.apsl import FitConfig, FittedSource
 from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.estimation.update import UpdateConfig, fit_update
 from gamma_loc.eval.campaign import seed_sequence
 from gamma_loc.eval.matching import match_isotope
 from gamma_loc.geometry import pose_from_xyz_rpy
@@ -63,6 +65,13 @@ class MultiCampaignSettings:
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
     model: ModelSettings = field(default_factory=ModelSettings)
     fit: FitConfig = field(default_factory=lambda: FitConfig(grid_spacing_m=1.0, max_sources=6))
+    # the fit after every dwell or leg is the node graph's bounded update
+    # (gamma_loc.estimation.update): the previous sources refined on a capped subset, then a
+    # discovery scan of a grid this coarse for a source the model lacks (the residual check:
+    # a source lost from the model is found again before the coverage rule can stop), then
+    # polished on all events. Its cost no longer grows with the whole-volume scan of every leg.
+    discover_spacing_m: float = 1.0
+    max_fit_events: int = 8000
     planner: MultiSourceConfig = field(default_factory=MultiSourceConfig)
     coverage_cell_m: float = 1.5
     explore_activity_uci: float = 100.0
@@ -164,7 +173,8 @@ class _Recorder:
 class SearchSensor:
     """The campaign's sensor for :func:`gamma_loc.planning.loop.run_mission`: the Monte Carlo
     camera (standing, or recording while the robot drives) and, after every dwell or leg, the
-    APSL fit of each isotope over all events so far, warm-started from the previous fit."""
+    bounded fit update of each isotope over all events so far (the node graph's estimator),
+    seeded by the previous fit."""
 
     def __init__(self, recorder: _Recorder, bounds, isotopes, mount, speed: float) -> None:
         self.recorder = recorder
@@ -174,10 +184,14 @@ class SearchSensor:
         self.mount = mount
         self.speed = speed
         self.fits: dict[str, list[FittedSource]] = {iso: [] for iso in self.isotopes}
-        fit = self.settings.fit
-        if self.settings.free_moving:
-            fit = replace(fit, min_camera_time_s=self.settings.free_camera_time_s)
+        s = self.settings
+        fit = s.fit
+        if s.free_moving:
+            fit = replace(fit, min_camera_time_s=s.free_camera_time_s)
         self.fit_config = fit
+        self.update_config = UpdateConfig(
+            fit=fit, max_fit_events=s.max_fit_events, discover_spacing_m=s.discover_spacing_m
+        )
         self.fit_cpu_s = 0.0
 
     def dwell(self, camera_pose: np.ndarray, start: float) -> Sensed:
@@ -216,12 +230,12 @@ class SearchSensor:
         table = []
         for iso in self.isotopes:
             prev = np.array([x.position for x in self.fits[iso]]).reshape(-1, 3)
-            res = fit_sources(
+            res = fit_update(
                 self.recorder.data(iso),
                 self.bounds,
-                self.fit_config,
+                initial=prev,
+                config=self.update_config,
                 isotope=iso,
-                initial=prev if len(prev) else None,
             )
             self.fits[iso] = res.sources
             table += [x.as_estimate() for x in res.sources]

@@ -4,14 +4,14 @@ Candidates are ``p + d (cos phi cos psi, cos phi sin psi, sin phi)`` (eq. 7). A 
 (psi, phi) finds the basin, then a shrinking local grid around the best few cells refines it. The
 objective adds each candidate's FIM to the information accumulated at past dwells (DESIGN.md s.7):
 ``J = ln tr(A_R + FIM_R(c)) - ln tr((A_B + FIM_B(c))^-1)``. Infeasible candidates (outside the
-bounds, whose straight path enters the stand-off sphere around the estimate (a robot already
-inside it: whose path gets closer), or whose straight path crosses an obstacle) score -inf.
-Everything is vectorised over candidates.
+bounds, whose straight path enters the stand-off sphere around the estimate or another known
+source (a robot already inside one: whose path gets closer), or whose straight path crosses an
+obstacle) score -inf. Everything is vectorised over candidates.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -63,6 +63,24 @@ class SearchProblem:
     environment: Environment
     standoff_m: float = 1.0
     planar: bool = False
+    # other known sources (m, 3): the stand-off holds around them too, along the whole path (a
+    # free-moving camera records on every leg; a camera that lingers beside a source it is not
+    # serving makes the fit refuse that source there, and a robot has no business there either)
+    keep_clear: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+def clear_of(position: np.ndarray, c: np.ndarray, point: np.ndarray, standoff_m: float):
+    """Per candidate (N, 3): neither it nor the straight path to it enters the stand-off sphere
+    around ``point``. A robot already inside it (the estimate moved towards it, e.g. a one-dwell
+    map's ray fragment 1 m away) may take any path that gets no closer, so that it can leave
+    instead of finding no feasible waypoint at any step."""
+    here = position - point
+    floor = min(standoff_m**2, float(here @ here))
+    r = c - point
+    ok = np.einsum("ni,ni->n", r, r) >= floor
+    if ok.any():
+        ok[ok] = segment_distance_sq(position, c[ok], point) >= floor * (1 - 1e-9)
+    return ok
 
 
 def headings_to_offsets(azimuth: np.ndarray, elevation: np.ndarray, step: float) -> np.ndarray:
@@ -93,14 +111,11 @@ def score(problem: SearchProblem, candidates: np.ndarray) -> np.ndarray:
 
     ok = problem.environment.inside(c, planar=problem.planar)
     # The stand-off sphere is never entered, by the waypoint nor by the straight path to it (a
-    # 4 m step must not hop across a 2 m circle). A robot already inside it (the estimate moved
-    # towards it, e.g. a one-dwell map's ray fragment 1 m away) may take any path that gets no
-    # closer, so that it can leave instead of finding no feasible waypoint at any step.
-    here = problem.position - problem.source
-    floor = min(problem.standoff_m**2, float(here @ here))
-    ok &= norm2 >= floor
-    if ok.any():
-        ok[ok] = segment_distance_sq(problem.position, c[ok], problem.source) >= floor * (1 - 1e-9)
+    # 4 m step must not hop across a 2 m circle), around the estimate and every other source.
+    p = np.asarray(problem.position, dtype=np.float64)
+    for point in (problem.source, *np.asarray(problem.keep_clear, float).reshape(-1, 3)):
+        if ok.any():
+            ok[ok] = clear_of(p, c[ok], point, problem.standoff_m)
     ok &= det > 0
     if problem.environment.obstacles and ok.any():
         ok[ok] = problem.environment.path_clear(problem.position, c[ok])
@@ -109,7 +124,7 @@ def score(problem: SearchProblem, candidates: np.ndarray) -> np.ndarray:
     return np.where(ok & np.isfinite(j), j, -np.inf)
 
 
-def _grid(settings: SearchSettings, planar: bool) -> tuple[np.ndarray, np.ndarray]:
+def heading_grid(settings: SearchSettings, planar: bool) -> tuple[np.ndarray, np.ndarray]:
     az = -np.pi + np.arange(settings.n_azimuth) * (2 * np.pi / settings.n_azimuth)
     if planar:
         return az, np.zeros_like(az)
@@ -124,7 +139,7 @@ def search_heading(
     """Eq. 13 for one step size: the best feasible heading, or None when none is feasible."""
     s = settings or SearchSettings()
     p = np.asarray(problem.position, dtype=np.float64)
-    az, el = _grid(s, problem.planar)
+    az, el = heading_grid(s, problem.planar)
     j = score(problem, p + headings_to_offsets(az, el, step))
     evaluations = len(j)
     if not np.isfinite(j).any():

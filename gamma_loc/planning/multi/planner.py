@@ -21,7 +21,14 @@ from gamma_loc.planning.environment import Environment
 from gamma_loc.planning.fisher import accumulated_fims
 from gamma_loc.planning.multi.coverage import CoverageMap
 from gamma_loc.planning.protocol import Decision
-from gamma_loc.planning.search import SearchProblem, SearchSettings, search_heading
+from gamma_loc.planning.search import (
+    SearchProblem,
+    SearchSettings,
+    clear_of,
+    heading_grid,
+    headings_to_offsets,
+    search_heading,
+)
 from gamma_loc.planning.steps import AdaptiveStep
 from gamma_loc.planning.stop import StopReason
 
@@ -144,6 +151,7 @@ class MultiSourcePlanner:
         step = max(step, cfg.min_serve_step_m, 0.5 * (dist - cfg.approach_m))
         step = min(step, cfg.max_serve_step_m)
         nominal = float(np.median(dwell_durations)) if len(dwell_durations) else 30.0
+        others = np.array([s.position for j, s in enumerate(sources) if j != k]).reshape(-1, 3)
         problem = SearchProblem(
             position=p,
             source=target,
@@ -154,6 +162,7 @@ class MultiSourcePlanner:
             environment=self.environment,
             standoff_m=cfg.standoff_m,
             planar=cfg.planar,
+            keep_clear=others,
         )
         size = step
         while size >= cfg.min_step_m:
@@ -167,17 +176,38 @@ class MultiSourcePlanner:
         return None
 
     def _explore(self, p, target, sources) -> Decision:
+        """The leg toward ``target``: the longest feasible step (at most ``explore_step_m``)
+        whose end gets closest to it, on the heading search's grid plus the straight line.
+        Feasible: inside the bounds, clear of obstacles, and neither the end nor the path enters
+        the stand-off sphere of any known source (a robot that records on the move must not
+        crawl past a source it is not serving)."""
         cfg = self.config
         env = self.environment
         d = target - p
         dist = float(np.linalg.norm(d))
-        if dist < 1e-9:
-            goal = env.clamp(p + np.array([cfg.min_step_m, 0.0, 0.0]))
-        else:
-            goal = env.clamp(p + d / dist * min(dist, cfg.explore_step_m))
-        if cfg.planar:
-            goal[2] = p[2]
-        # keep the stand-off from every known source (slide the goal out radially)
+        size = min(dist, cfg.explore_step_m) if dist > 1e-9 else cfg.min_step_m
+        ahead = d / dist if dist > 1e-9 else np.array([1.0, 0.0, 0.0])
+        az, el = heading_grid(cfg.search, cfg.planar)
+        known = np.array([s.position for s in sources]).reshape(-1, 3)
+        while size >= cfg.min_step_m:
+            goals = np.vstack([p + ahead * size, p + headings_to_offsets(az, el, size)])
+            if cfg.planar:
+                goals[:, 2] = p[2]
+            ok = env.inside(goals, planar=cfg.planar)
+            for point in known:
+                if ok.any():
+                    ok[ok] = clear_of(p, goals[ok], point, cfg.standoff_m)
+            if env.obstacles and ok.any():
+                ok[ok] = env.path_clear(p, goals[ok])
+            if ok.any():
+                gap = np.linalg.norm(goals - target, axis=1)
+                goal = goals[int(np.argmin(np.where(ok, gap, np.inf)))]
+                return Decision(
+                    False, EXPLORE, goal, target, step_m=float(np.linalg.norm(goal - p))
+                )
+            size /= 2
+        # boxed in (every heading blocked): the old rule, the goal slid out of the spheres
+        goal = env.clamp(p + ahead * min(max(dist, cfg.min_step_m), cfg.explore_step_m))
         for s in sources:
             v = goal - s.position
             r = float(np.linalg.norm(v))
