@@ -1,8 +1,9 @@
 """The free-moving search's fit after the robot drove past a source: the campaign's sensor
-(:class:`gamma_loc.eval.beyond_active.SearchSensor`) records on the move, and its fit must add a
-source the camera passed 0.3 m from. With the path guard on every pose sample (the fit's
-default, right for dwells) the 0.5 m tube along the driven path hid it: K = 0, while the
-coverage rule, which counts the events a source there gives, declared the place observed."""
+(:class:`gamma_loc.eval.beyond_active.SearchSensor`) records on the move, and its fit (the
+bounded update of the node graph) must add a source the camera passed 0.3 m from. With the path
+guard on every pose sample (the fit's default, right for dwells) the 0.5 m tube along the driven
+path hid it: K = 0, while the coverage rule, which counts the events a source there gives,
+declared the place observed."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from gamma_loc.estimation.apsl import FitConfig, fit_sources
+from gamma_loc.estimation.update import fit_update
 from gamma_loc.eval.beyond_active import MultiCampaignSettings, SearchSensor, _Recorder
 from gamma_loc.physics.isotopes import UCI_TO_BQ
 from gamma_loc.sim.robot import StraightLineRobot
@@ -51,6 +53,24 @@ def test_a_source_the_robot_drove_past_is_fitted(seed):
     # source cannot be fitted at all
     old = dataclasses.replace(settings.fit, min_camera_time_s=0.0)
     assert fit_sources(data, BOUNDS, old, isotope="Cs-137").k == 0
+    # the bounded update (the campaign's and the node graph's fit) honours the same guard
+    update = dataclasses.replace(sensor.update_config, fit=old)
+    assert fit_update(data, BOUNDS, config=update, isotope="Cs-137").k == 0
+
+
+def test_the_mapper_parameter_reaches_both_fits():
+    """``radiation_mapper`` ``fit_min_camera_time_s``: the occupancy mode's fit and the mlem3d
+    mode's fit both take it (an imager in ``motion: free`` sets 5 s)."""
+    from gamma_loc.mapping.mlem3d.online import OnlineSettings
+    from gamma_loc.mapping.occupancy.core import OccupancySettings
+    from gamma_loc.nodes.radiation_mapper import PARAMETERS
+
+    params = {p.name: p.default for p in PARAMETERS}
+    assert params["fit_min_camera_time_s"] == 0.0
+    params["fit_min_camera_time_s"] = 5.0
+    occ = OccupancySettings.from_params(params)
+    assert occ.estimator.update.fit.min_camera_time_s == 5.0
+    assert OnlineSettings.from_params(params).fit.min_camera_time_s == 5.0
 
 
 def test_the_path_guard_still_holds_where_the_camera_stood():

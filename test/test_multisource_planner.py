@@ -8,7 +8,7 @@ import pytest
 from gamma_loc.estimation.table import SourceEstimate
 from gamma_loc.geometry import make_pose
 from gamma_loc.geometry.trajectory import Trajectory
-from gamma_loc.planning.environment import Environment
+from gamma_loc.planning.environment import Environment, segment_distance_sq
 from gamma_loc.planning.multi.coverage import CoverageMap
 from gamma_loc.planning.multi.planner import MultiSourceConfig, MultiSourcePlanner
 from gamma_loc.system_model.response import ResponseModel
@@ -105,6 +105,49 @@ def test_precise_sources_and_unseen_space_mean_explore_then_stop():
     # nothing found at all: explore, never "converged"
     none = pl.decide(pos, [], pos[None], np.array([30.0]), done, 60.0)
     assert none.stop and none.reason != "converged"
+
+
+def _clearance(start, goal, point) -> float:
+    return float(np.sqrt(segment_distance_sq(start, np.asarray(goal)[None], point)[0]))
+
+
+def test_an_exploration_leg_goes_around_a_known_source_on_its_line():
+    """Every leg of a free-moving search is data: it must not crawl past a known source (the
+    fit then refuses that source where the camera lingered). The straight leg toward the
+    unobserved cell would run through one; the leg taken keeps the stand-off and still
+    gets closer to the cell."""
+    pl = _planner()
+    pos = np.array([2.0, 5.0, 5.0])
+    far = _source([9.0, 9.0, 9.0], 0.02)
+    cov = _coverage([pos], 30.0)
+    first = pl.decide(pos, [far], pos[None], np.array([30.0]), cov, 30.0)
+    assert first.reason == "explore"
+    ahead = (first.target - pos) / np.linalg.norm(first.target - pos)
+    on_line = _source(pos + ahead * 0.5 * np.linalg.norm(first.goal - pos), 0.02)
+    assert _clearance(pos, first.goal, on_line.position) < 1e-6  # the straight leg hits it
+    d = _planner().decide(pos, [far, on_line], pos[None], np.array([30.0]), cov, 30.0)
+    assert d.reason == "explore" and np.allclose(d.target, first.target)
+    for s in (far, on_line):
+        assert _clearance(pos, d.goal, s.position) >= pl.config.standoff_m * (1 - 1e-9)
+    assert np.linalg.norm(d.goal - d.target) < np.linalg.norm(pos - d.target) - 0.5
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_serving_leg_keeps_the_standoff_from_every_other_source(seed):
+    """The leg the heading search takes for the served source alone, with a second (precise)
+    source put on it: the leg taken then keeps the stand-off from both."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(1.5, 3.0, 3)
+    served = _source(rng.uniform(7.0, 8.5, 3), 0.4)
+    cov = _coverage([pos], 30.0)
+    alone = _planner().decide(pos, [served], pos[None], np.array([30.0]), cov, 30.0)
+    other = _source(0.5 * (pos + alone.goal), 0.02)
+    assert _clearance(pos, alone.goal, other.position) < 1e-6
+    pl = _planner()
+    d = pl.decide(pos, [served, other], pos[None], np.array([30.0]), cov, 30.0)
+    assert d.reason == "serve" and d.target_index == 0
+    for s in (served, other):
+        assert _clearance(pos, d.goal, s.position) >= pl.config.standoff_m * (1 - 1e-9)
 
 
 def test_time_limit_stops_the_mission():

@@ -7,9 +7,7 @@ update (mlem3d: suffix ``.mlem3d.npz``), reload on start, final save on shutdown
 latched: the source table ``/radiation_map/estimates``, the voxels, the table's RViz views
 (``/radiation_map/sources``, ``/radiation_map/markers``), stamped with the newest data's time;
 the voxels only when changed, at most once per ``voxels_min_period`` (docs/ros.md, "Two hosts").
-``~/reset``, ``~/save``. Events and poses only enter the runner's queue here (``mapping.intake``:
-no event is lost while a fit runs); gaps in the publisher's sequence are logged.
-"""
+``~/reset``, ``~/save``. Events and poses only enter the runner's queue (``mapping.intake``)."""
 
 from __future__ import annotations
 
@@ -112,6 +110,8 @@ PARAMETERS = [
     _ro("mlem3d_update_period", 10.0, "mlem3d: seconds between reconstructions", (0.5, 3600.0)),
     _ro("fit_max_sources", 6, "mlem3d: most point sources fitted per isotope", (1, 50)),
     _ro("fit_criterion", "bic", "mlem3d: sources counted by bic or aic", choices=("bic", "aic")),
+    _ro("fit_min_camera_time_s", 0.0, "fit: no source within 0.5 m of where the camera spent this "
+        "long, s (0: of any pose; 5 with an imager in motion free: drive-bys count)", (0.0, 1e4)),
 ]  # fmt: skip
 
 _LATCHED_1 = "reliable, transient local, depth 1"

@@ -100,7 +100,9 @@ class OnlineSettings:
                 fine_iterations=int(p["mlem3d_fine_iterations"]),
             ),
             fit=FitConfig(
-                max_sources=int(p["fit_max_sources"]), criterion=str(p["fit_criterion"])
+                max_sources=int(p["fit_max_sources"]),
+                criterion=str(p["fit_criterion"]),
+                min_camera_time_s=float(p.get("fit_min_camera_time_s", 0.0)),
             ),
             max_mlem_events=int(p["mlem3d_max_events"]),
             update_period_s=float(p.get("mlem3d_update_period", 10.0)),

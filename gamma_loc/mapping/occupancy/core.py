@@ -35,7 +35,9 @@ from typing import Any
 import numpy as np
 
 from gamma_loc.atomic_write import temporaries_of
+from gamma_loc.estimation.apsl import FitConfig
 from gamma_loc.estimation.table import SourceEstimate
+from gamma_loc.estimation.update import UpdateConfig
 from gamma_loc.imaging.dwell import DwellImage
 from gamma_loc.mapping.dwell_events import COVER_WAIT_S, DwellEvents, DwellSpan
 from gamma_loc.mapping.estimate import EstimatorSettings, SourceFitter
@@ -98,7 +100,11 @@ class OccupancySettings:
                 max_sources=int(p["max_sources"]),
             ),
             estimator=EstimatorSettings(
-                estimator=str(p.get("estimator", "fit")), obstacles=_boxes(p.get("fit_obstacles"))
+                estimator=str(p.get("estimator", "fit")),
+                update=UpdateConfig(
+                    fit=FitConfig(min_camera_time_s=float(p.get("fit_min_camera_time_s", 0.0)))
+                ),
+                obstacles=_boxes(p.get("fit_obstacles")),
             ),
             fit_isotopes=tuple(str(v) for v in p.get("mlem3d_isotopes", ("Cs-137",))),
             camera_mount=tuple(float(v) for v in p.get("mlem3d_camera_mount", (0.0,) * 6)),
