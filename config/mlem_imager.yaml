@@ -11,6 +11,7 @@ mlem_imager:
     position_tolerance: 0.02        # m of movement that still counts as standing still
     angle_tolerance_deg: 2.0
     min_duration: 1.0               # shorter dwells are dropped
+    dwell_floor: 0.0                # s: a dwell lasts this long even if min_cones came sooner
     assume_static: false            # true: no /odom, camera fixed at the map origin
     # free-moving imaging (beyond the paper; docs/beyond.md)
     motion: dwell                   # dwell: image where the robot stands still | free: slices

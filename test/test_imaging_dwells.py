@@ -177,3 +177,29 @@ def test_event_ids_restarting_per_batch_do_not_merge_events(stream):
     b = _feed(Restarting(), hits) + restart.flush()
     assert [(d.start, d.end, d.imageable) for d in a] == [(d.start, d.end, d.imageable) for d in b]
     assert [event_slices(d.hits)[0].size for d in a] == [event_slices(d.hits)[0].size for d in b]
+
+
+def test_a_dwell_floor_makes_fewer_fuller_dwells_and_loses_no_event(stream):
+    """Near a hot source ``min_cones`` fills in a fraction of a second; with ``dwell_floor``
+    every dwell goes on to the floor instead, and the events are the same, only fewer dwells."""
+    hits, _ = stream
+
+    def dwells_at_a(floor: float):
+        cfg = DwellConfig(settle_time=1.0, min_cones=8, max_dwell=20.0, dwell_floor=floor)
+        tracker = DwellTracker(cfg, [WINDOW], CONFIG, MOUNT)
+        return [d for d in _feed(tracker, hits) + tracker.flush() if d.end <= 30.0 + 1e-6]
+
+    quick, floored = dwells_at_a(0.0), dwells_at_a(10.0)
+    assert np.median([d.duration for d in quick]) < 5.0  # without the floor: short dwells
+    assert len(floored) < len(quick) / 2
+    for d in floored:
+        if d.reason == "min_cones":
+            assert d.duration == pytest.approx(10.0) and d.imageable >= 8
+        else:
+            assert d.reason == "moved" and d.duration <= 10.0 + 1e-9
+    for a, b in itertools.pairwise(floored):
+        assert b.start == pytest.approx(a.end)  # back to back: nothing in between is lost
+    assert floored[0].start == quick[0].start
+    t0, t1 = floored[0].start, floored[-1].end
+    stream_hits = int(np.count_nonzero((hits["t"] >= t0) & (hits["t"] <= t1)))
+    assert sum(len(d.hits) for d in floored) == stream_hits

@@ -14,6 +14,10 @@ pose for ``settle_time``) -> *dwelling*, which starts at anchor time + settle_ti
   events after that are discarded;
 - ``flush``: when :meth:`DwellTracker.flush` is called (end of a recording).
 
+With ``dwell_floor`` > 0 a dwell lasts at least that long (or ``max_dwell``): one that reached
+``min_cones`` sooner takes every event up to the floor and ends there ("min_cones"). Near a hot
+source ``min_cones`` fills in a fraction of a second, and an imager that needs ~1 s of wall
+time per image (10 s of sim time at 10x) would fall ever further behind a stream of such dwells.
 After ``min_cones`` / ``max_dwell`` a new dwell starts at once if the robot is still still.
 Dwells cut short (``moved``, ``flush``) before ``min_duration`` are discarded (counted in
 ``discarded``); a ``min_cones`` dwell is complete however quickly it filled.
@@ -44,6 +48,8 @@ class DwellConfig:
     position_tolerance: float = 0.02  # m
     angle_tolerance_deg: float = 2.0
     min_duration: float = 1.0  # s; shorter dwells (robot moved off early) are discarded
+    # s; a dwell that reached min_cones sooner goes on to this (0: ends at min_cones, the paper)
+    dwell_floor: float = 0.0
 
     def validate(self) -> DwellConfig:
         for name, (lo, hi) in DWELL_RANGES.items():
@@ -60,6 +66,7 @@ DWELL_RANGES: dict[str, tuple[float, float]] = {
     "position_tolerance": (1e-4, 10.0),
     "angle_tolerance_deg": (0.01, 180.0),
     "min_duration": (0.0, 3600.0),
+    "dwell_floor": (0.0, 3600.0),
 }
 
 
@@ -278,6 +285,7 @@ class DwellTracker:
                 return out
             start = self._dwell_start
             limit = start + self.config.max_dwell
+            floor = start + min(self.config.dwell_floor, self.config.max_dwell)
             pending = concat(self._pending)
             self._pending = []
             if pending.size:
@@ -287,6 +295,18 @@ class DwellTracker:
                     pending = pending[~early]
             inside = pending[pending["t"] < limit] if pending.size else pending
             after = pending[pending["t"] >= limit] if pending.size else pending
+            if inside.size and floor > start:
+                # the dwell cannot end before its floor: every event before it joins
+                head = inside["t"] < floor
+                if head.any():
+                    self._parts.append(inside[head])
+                    self._imageable += int(self._imageable_flags(inside[head])[1].sum())
+                    inside = inside[~head]
+            past_floor = inside.size or after.size or (t_now is not None and t_now >= floor)
+            if floor > start and self._imageable >= self.config.min_cones and past_floor:
+                self._pending = [inside, after]
+                out += self._finish(floor, "min_cones")
+                continue
             ended = False
             if inside.size:
                 starts, flags = self._imageable_flags(inside)

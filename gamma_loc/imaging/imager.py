@@ -194,6 +194,7 @@ def imager_from_parameters(p: Mapping[str, Any]) -> ImagerCore:
     )
     dwell_floats = (
         "settle_time", "max_dwell", "position_tolerance", "angle_tolerance_deg", "min_duration",
+        "dwell_floor",
     )  # fmt: skip
     dwell = DwellConfig(min_cones=int(p["min_cones"]), **{k: float(p[k]) for k in dwell_floats})
     slices = SliceConfig(slice_s=float(p["slice_s"]), max_gap_s=float(p["max_gap_s"]))

@@ -83,6 +83,8 @@ PARAMETERS = [
     _spec("position_tolerance", 0.02, "movement below this (m) counts as still"),
     _spec("angle_tolerance_deg", 2.0, "rotation below this (deg) counts as still"),
     _spec("min_duration", 1.0, "dwells shorter than this (s) are dropped"),
+    _spec("dwell_floor", 0.0, "a dwell that reached min_cones sooner goes on to this, s (near "
+          "a hot source: fewer, fuller dwells than the imager could keep up with; 0: off)"),
     ParamSpec(
         "motion",
         "dwell",
