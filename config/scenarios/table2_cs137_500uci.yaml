@@ -12,13 +12,13 @@ extra:
   demo:
     speed: 10.0            # simulated seconds per wall second
     start_margin: 1.0      # m: the random start keeps this far from the bounds
-    nodes:
+    nodes:                 # the Table II protocol of `gamma-loc eval active` (docs/results.md)
       mlem_imager:
-        min_cones: 100     # a dwell ends at 100 imageable events ...
-        max_dwell: 60.0    # ... or after 60 s (far from a 500 uCi source: ~1 cone/s at 7 m)
+        min_cones: 50      # a dwell ends at 50 imageable events (far: a bearing is enough) ...
+        dwell_floor: 15.0  # ... but not before 15 s (near: ~600 cones, one view's worth)
+        max_dwell: 120.0   # ... or after 120 s (~1 cone/s at 7 m from 500 uCi)
       fim_planner:
         step_mode: adaptive
-        standoff: 2.0      # m: at 1 m a 10 cm voxel spans ~6 deg, the image peak's own width,
-                           # and the map's source component breaks up (docs/planning.md)
-        stop_spread: 0.10  # m: the demo promises 10 cm; with the paper's 0.15 m a mission can
-                           # stop 10-13 cm off (docs/planning.md). `gamma-loc eval` keeps 0.15.
+        standoff: 0.75     # m: the fit's information grows as r^-4 (docs/planning.md); the
+                           # node's own default stays 2 m, for sources of unknown strength
+        stop_sigma: 0.018  # m: the fit's position sigma that stops (Table II's value)
