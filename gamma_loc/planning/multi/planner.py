@@ -4,8 +4,10 @@ Serving a source uses the paper's machinery about that source alone: the range a
 accumulated over the dwells so far (eq. 10, corrected eq. 11), the adaptive step (eq. 14-15,
 with that source's own decision count, floored at ``min_serve_step_m`` and at half the way to
 ``approach_m`` from the source) and the greedy heading search (eq. 12-13) with the stand-off
-sphere. Q0 of a source comes from its fitted activity: photons/s striking the crystal
-at 1 m = A * (gamma photons per decay) * 5 cm^2 / (4 pi), the camera's orientation average.
+sphere. Every leg, serving or exploring, keeps the stand-off along its whole path from every
+known source, not only the served one (a free-moving camera records on every leg). Q0 of a
+source comes from its fitted activity: photons/s striking the crystal at 1 m
+= A * (gamma photons per decay) * 5 cm^2 / (4 pi), the camera's orientation average.
 """
 
 from __future__ import annotations
