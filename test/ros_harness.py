@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -26,6 +27,7 @@ def ros_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_PYTHON_CHECK_FIELDS"] = "1"
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"  # a process aborted by a test prints its threads' stacks
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
     if extra:
         env.update(extra)
@@ -132,6 +134,16 @@ class ConsoleProcess:
         if self.alive():
             os.killpg(self.proc.pid, sig)
             self.proc.wait(timeout=10)
+
+    def abort_with_stacks(self, timeout: float = 10.0) -> str:
+        """SIGABRT a hung process (faulthandler prints every thread's Python stack); returns
+        the tail of its output, for the failure message."""
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.proc.pid, signal.SIGABRT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=timeout)
+        return self.output()[-4000:]
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""

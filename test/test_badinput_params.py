@@ -137,7 +137,8 @@ def test_bad_parameters_at_start_up_exit_2_naming_the_parameter_and_range(tmp_pa
                 try:
                     proc.proc.wait(timeout=60)
                 except subprocess.TimeoutExpired:
-                    failures.append(f"{node} {override}: still running after 60 s")
+                    stacks = proc.abort_with_stacks()
+                    failures.append(f"{node} {override}: still running after 60 s:\n{stacks}")
                     continue
                 out = proc.output()
                 errors = [ln for ln in out.splitlines() if ln.startswith("error:")]

@@ -17,10 +17,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from gamma_loc.nodes.common import (
-    ParameterRejected,
     ParamSpec,
     TopicSpec,
     declare_parameters,
+    parameter_rejected,
     reliable_qos,
     run_node,
 )
@@ -199,7 +199,8 @@ class CameraDriver(Node):
         if self.p["transport"] == "file":
             path = Path(self.p["file"])
             if not self.p["file"] or not path.is_file():
-                raise ParameterRejected(
+                raise parameter_rejected(
+                    self,
                     f"camera_driver: invalid parameter file: {self.p['file']!r} is not a "
                     "readable .plm/.plm.gz recording (needed with transport=file)"
                 )

@@ -14,6 +14,7 @@ both at start-up (overrides) and at run time.
 from __future__ import annotations
 
 import array
+import contextlib
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -24,17 +25,10 @@ from typing import Any
 from msg_adapters.qos import latched_qos, reliable_qos
 
 __all__ = [
-    "ParamSpec",
-    "ParamValue",
-    "ParameterRejected",
-    "TopicSpec",
-    "declare_parameters",
-    "energy_windows_error",
-    "latched_qos",
-    "reliable_qos",
-    "run_node",
+    "ParamSpec", "ParamValue", "ParameterRejected", "TopicSpec", "declare_parameters",
+    "energy_windows_error", "latched_qos", "parameter_rejected", "reliable_qos", "run_node",
     "type_name",
-]
+]  # fmt: skip
 
 ParamValue = bool | int | float | str | list
 
@@ -228,11 +222,19 @@ def _declare(node, spec: ParamSpec) -> Any:
             param = node.declare_parameter(spec.name, default, desc)
     except (InvalidParameterValueException, InvalidParameterTypeException) as err:
         msg = f"{node.get_name()}: invalid parameter {spec.name} (allowed: {spec.allowed()}): "
-        raise ParameterRejected(msg + str(err).splitlines()[0]) from err
+        raise parameter_rejected(node, msg + str(err).splitlines()[0]) from err
     reason = spec.validate(param.value)
     if reason:
-        raise ParameterRejected(f"{node.get_name()}: invalid parameter {reason}")
+        raise parameter_rejected(node, f"{node.get_name()}: invalid parameter {reason}")
     return param.value
+
+
+def parameter_rejected(node, reason: str) -> ParameterRejected:
+    """The start-up error; ``node`` is destroyed here, since its constructor will not return it
+    to ``run_node`` (left to the garbage collector after shutdown, DDS teardown can hang)."""
+    with contextlib.suppress(Exception):  # the reason must reach the user whatever teardown says
+        node.destroy_node()
+    return ParameterRejected(reason)
 
 
 def run_node(make_node: Callable[[], Any], args: list[str] | None = None) -> int:

@@ -31,11 +31,11 @@ from std_srvs.srv import Trigger
 from gamma_loc.geometry import pose_from_xyz_rpy
 from gamma_loc.geometry.boxes import bounds_error, boxes_error
 from gamma_loc.nodes.common import (
-    ParameterRejected,
     ParamSpec,
     TopicSpec,
     declare_parameters,
     latched_qos,
+    parameter_rejected,
     run_node,
 )
 from gamma_loc.planning.factory import STOP_RULES, STRATEGIES, settings_from_parameters
@@ -145,7 +145,7 @@ class FimPlanner(Node):
         try:
             settings = settings_from_parameters(p)
         except ValueError as err:
-            raise ParameterRejected(f"{NODE_NAME}: invalid parameters: {err}") from err
+            raise parameter_rejected(self, f"{NODE_NAME}: invalid parameters: {err}") from err
         # the multi strategy works in one isotope's window (its response model's)
         multi = p["strategy"] == "multi"
         isotope = settings.multi.isotope if multi else str(p["isotope"])
