@@ -3,9 +3,10 @@
 ``gamma-loc sim-camera`` (following ``/odom``) -> ``camera_driver`` -> ``mlem_imager`` ->
 ``radiation_mapper`` in ``mode: mlem3d`` (joint 3D MLEM + point-source fits) ->
 ``fim_planner`` in ``strategy: multi`` -> ``sim_robot``; two Cs-137 sources of different
-strength in a room. Required: the planner stops by itself (``converged``: every source below
-``multi_stop_sigma`` and the room observed), the mapper's sources are both within 10 cm, their
-activities within 30 %, and every process lives to the end. A few minutes: ``-m long``.
+strength in a room; stop-and-dwell, and free-moving (the imager in ``motion: free``).
+Required: the planner stops by itself (``converged``: every source below ``multi_stop_sigma``
+and the room observed), the mapper's sources are both within 10 cm, their activities within
+30 %, and every process lives to the end. A few minutes: ``-m long``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,18 @@ PARAMS = {
     "radiation_mapper": {"mode": "mlem3d", "mlem3d_update_period": 5.0},
     "fim_planner": {"strategy": "multi", "standoff": 1.0, "map_wait": 30.0, "time_limit": 1800.0},
 }
+# Free-moving: the imager cuts 10 s slices while the robot drives (each a dwell record the
+# planner decides on when it began after the last goal), and the mapper's fit refuses a source
+# only where the camera spent 5 s within 0.5 m (a drive-by is data, docs/beyond.md s.4).
+FREE_MOVING = {
+    "radiation_mapper": {"fit_min_camera_time_s": 5.0},
+    "mlem_imager": {"motion": "free", "slice_s": 10.0},
+}
+
+
+def node_params(motion: str) -> dict:
+    extra = FREE_MOVING if motion == "free" else {}
+    return {n: {**PARAMS.get(n, {}), **extra.get(n, {})} for n in {*PARAMS, *extra}}
 
 
 UPDATE_LINE = re.compile(r"update (\d+) took ([\d.]+) s(?:, started ([\d.]+) s after)?")
@@ -62,7 +75,8 @@ def update_figures(mapper_output: str) -> dict:
 
 
 @pytest.mark.timeout(1200)
-def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
+@pytest.mark.parametrize("motion", ["dwell", "free"])
+def test_two_sources_found_by_the_node_graph(ros_node, tmp_path, motion):
     from sensor_msgs.msg import PointCloud2
 
     from gamma_loc.nodes.common import latched_qos
@@ -75,7 +89,7 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
         lambda m: tables.append(estimates_from_message(m)),
         latched_qos(1),
     )
-    mission = Mission(ros_node, tmp_path, scenario=SCENARIO, node_params=PARAMS)
+    mission = Mission(ros_node, tmp_path, scenario=SCENARIO, node_params=node_params(motion))
     try:
         mission.start_all()
         ok = mission.wait_done(900.0)
@@ -102,7 +116,7 @@ def test_two_sources_found_by_the_node_graph(ros_node, tmp_path):
             errors.append(float(d[k]))
             ratios.append(float(table[k].activity_uci / activity))
         print(
-            "\nmulti-source graph: "
+            f"\nmulti-source graph ({motion}): "
             + json.dumps(
                 {
                     "waypoints": st["waypoints"],
