@@ -639,6 +639,19 @@ def _quantise(exact, vals, p0, qmax):
     return peak / qmax
 
 
+@njit(cache=True, inline="always")
+def _event_row(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
+               cols, seg_ptr, val_ptr, seg_pix, seg_len, tmp_pix, tmp_len, cap):  # fmt: skip
+    """Event i's runs put in place and its float32 values (a row in L1, zero in the pads), for
+    the quantised fills to store."""
+    _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
+             seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
+    exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
+    _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az, sin_az,
+                  cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+    return exact
+
+
 def _fill_exact_q16_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
                        sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, vals, scale, blk_pix,
                        tmp_pix, tmp_len, cap):  # fmt: skip
@@ -646,11 +659,9 @@ def _fill_exact_q16_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_e
     pads) quantised to 1/65535 of its largest one."""
     qmax = 65535.0
     for i in prange(cos_t.size):
-        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
-                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
-        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
-        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        exact = _event_row(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                           sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, tmp_pix, tmp_len,
+                           cap)  # fmt: skip
         scale[i] = _quantise(exact, vals, val_ptr[i], qmax)
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
@@ -660,11 +671,9 @@ def _fill_exact_q24_py(axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_e
                        blk_pix, tmp_pix, tmp_len, cap):  # fmt: skip
     """_fill_exact_q16_py into 24-bit words (Uint24)."""
     for i in prange(cos_t.size):
-        _runs_of(i, axis, cos_t, sigma, cutoff, sin_el, cos_el, cos_az, sin_az, cols, seg_ptr,
-                 seg_pix, seg_len, tmp_pix, tmp_len, cap)  # fmt: skip
-        exact = np.zeros(val_ptr[i + 1] - val_ptr[i], dtype=np.float32)
-        _exact_values(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
-                      sin_az, cols, seg_ptr, seg_pix, seg_len, exact, 0)  # fmt: skip
+        exact = _event_row(i, axis, cos_t, sigma, energy, cutoff, use_kn, sin_el, cos_el, cos_az,
+                           sin_az, cols, seg_ptr, val_ptr, seg_pix, seg_len, tmp_pix, tmp_len,
+                           cap)  # fmt: skip
         scale[i] = _quantise24(exact, high, low, val_ptr[i])
         _event_blocks(i, seg_ptr, seg_pix, seg_len, val_ptr, blk_pix)
 
